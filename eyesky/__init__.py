@@ -1,0 +1,49 @@
+"""eyesky: drone monocular video + flight log + detections -> 3D tracks of objects on the ground.
+
+Usage::
+
+    import eyesky
+    flight = eyesky.simulate_flight("flight", scene="campus", seed=0)  # or your own
+    result = eyesky.run_flight("flight", "out")  # writes tracks, objects, camera
+    report = eyesky.evaluate_run("out", "flight")  # against gt/
+    print(report.to_markdown())
+"""
+
+from __future__ import annotations
+
+import logging
+
+__version__ = "0.1.0"
+
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+
+from eyesky.errors import EyeskyError  # noqa: E402
+
+__all__ = [
+    "EyeskyError",
+    "__version__",
+    "evaluate_run",
+    "load_flight",
+    "run_flight",
+    "simulate_flight",
+]
+
+
+def __getattr__(name: str):  # lazy: importing eyesky stays cheap (no cv2/gtsam/torch)
+    if name == "run_flight":
+        from eyesky.pipeline import run_flight
+
+        return run_flight
+    if name == "load_flight":
+        from eyesky.io.flight import load_flight
+
+        return load_flight
+    if name == "simulate_flight":
+        from eyesky.sim import simulate_flight
+
+        return simulate_flight
+    if name == "evaluate_run":
+        from eyesky.evaluation.run import evaluate_run
+
+        return evaluate_run
+    raise AttributeError(f"module 'eyesky' has no attribute {name!r}")

@@ -1,0 +1,28 @@
+"""``eyesky run FLIGHT --out OUT [--config FILE]``."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="track and localise the objects of a flight")
+    p.add_argument("flight", help="flight folder holding flight.yaml")
+    p.add_argument("--out", required=True, help="run output folder (created)")
+    p.add_argument("--config", help="YAML overriding configs/default.yaml")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from eyesky.cli.progress import frame_bar
+    from eyesky.config import load_config
+    from eyesky.pipeline import run_flight
+
+    config = load_config(args.config)
+    with frame_bar("run", disable=args.quiet) as bar:
+        result = run_flight(args.flight, args.out, config, progress=bar)
+    print(
+        f"wrote {result.out_dir}: {result.frames_done}/{result.frames_total} frames, "
+        f"{result.tracks} tracks, {result.fps:.1f} frames/s"
+    )
+    return 0

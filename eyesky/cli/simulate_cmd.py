@@ -1,0 +1,40 @@
+"""``eyesky simulate FLIGHT [--scene NAME] [--seed N] [--frames N]``."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from eyesky.sim.scenes import SCENES
+
+    p = sub.add_parser("simulate", help="generate a simulated flight folder with ground truth")
+    p.add_argument("flight", help="output flight folder (created)")
+    p.add_argument("--scene", default="campus", choices=sorted(SCENES))
+    p.add_argument("--seed", type=int, default=0, help="layout seed (default 0)")
+    p.add_argument("--frames", type=int, default=300, help="number of frames (default 300)")
+    p.add_argument("--width", type=int, default=960)
+    p.add_argument("--height", type=int, default=540)
+    p.add_argument("--fps", type=float, default=30.0)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from eyesky.cli.progress import frame_bar
+    from eyesky.sim import simulate_flight
+
+    if args.frames < 1 or args.width < 16 or args.height < 16 or args.fps <= 0:
+        raise SystemExit("eyesky simulate: error: --frames >= 1, --width/--height >= 16, --fps > 0")
+    with frame_bar(f"simulate {args.scene}", disable=args.quiet) as bar:
+        sim = simulate_flight(
+            args.flight,
+            scene=args.scene,
+            seed=args.seed,
+            frames=args.frames,
+            width=args.width,
+            height=args.height,
+            fps=args.fps,
+            progress=lambda done, total: bar(done, total, {}),
+        )
+    print(f"wrote {sim.root}")
+    return 0

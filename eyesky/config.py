@@ -1,0 +1,204 @@
+"""Configuration as frozen dataclasses, loaded from YAML by one strict loader.
+
+:func:`from_dict` turns a mapping into a (nested) frozen dataclass, rejecting unknown keys and
+values of the wrong type with a one-line :class:`ConfigError` naming the file, the key and what
+was expected.  The same loader reads ``flight.yaml`` (:mod:`eyesky.io.flight`) and
+``configs/*.yaml`` (the pipeline config below).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
+
+import yaml
+
+from eyesky.errors import ConfigError
+
+T = TypeVar("T")
+
+
+def _type_name(tp: Any) -> str:
+    origin = get_origin(tp)
+    if origin is Literal:
+        return " or ".join(repr(a) for a in get_args(tp))
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in get_args(tp))
+    if origin is tuple:
+        return f"a list of {_type_name(get_args(tp)[0])}"
+    if tp is type(None):
+        return "null"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    return {float: "a number", int: "an integer", str: "a string", bool: "true/false"}.get(
+        tp, getattr(tp, "__name__", str(tp))
+    )
+
+
+def _convert(value: Any, tp: Any, key: str, where: str) -> Any:
+    """Check/convert one value to type ``tp``; raise ConfigError naming ``key``."""
+    origin = get_origin(tp)
+
+    def bad() -> ConfigError:
+        return ConfigError(where, f"key '{key}': expected {_type_name(tp)}, got {value!r}")
+
+    if origin in (typing.Union, types.UnionType):
+        for arg in get_args(tp):
+            try:
+                return _convert(value, arg, key, where)
+            except ConfigError:
+                continue
+        raise bad()
+    if origin is Literal:
+        if value in get_args(tp):
+            return value
+        raise bad()
+    if tp is type(None):
+        if value is None:
+            return None
+        raise bad()
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise bad()
+    if tp is float:
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+        raise bad()
+    if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise bad()
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        raise bad()
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise bad()
+        (elem, *rest) = get_args(tp)
+        if rest and rest != [Ellipsis]:
+            raise TypeError("only tuple[X, ...] is supported in configs")
+        return tuple(_convert(v, elem, f"{key}[{i}]", where) for i, v in enumerate(value))
+    if dataclasses.is_dataclass(tp):
+        return from_dict(tp, value, where, prefix=key)  # type: ignore[arg-type]
+    raise TypeError(f"unsupported config type {tp!r}")
+
+
+def from_dict(cls: type[T], data: Any, where: str | Path, prefix: str = "") -> T:
+    """Build the frozen dataclass ``cls`` from a mapping; unknown keys are errors."""
+    where = str(where)
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(where, f"key '{prefix or '<top>'}': expected a mapping, got {data!r}")
+    hints = get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(map(str, data)) - set(fields))
+    if unknown:
+        name = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+        raise ConfigError(
+            where, f"unknown key '{name}' (known: {', '.join(sorted(fields)) or 'none'})"
+        )
+    kwargs = {}
+    for name, f in fields.items():
+        key = f"{prefix}.{name}" if prefix else name
+        if name in data:
+            kwargs[name] = _convert(data[name], hints[name], key, where)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(where, f"missing required key '{key}' ({_type_name(hints[name])})")
+    return cls(**kwargs)
+
+
+def to_dict(obj: Any) -> Any:
+    """A config dataclass back to plain YAML/JSON-able data."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple | list):
+        return [to_dict(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Parse a YAML file with a one-line error for a missing file or bad YAML."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(path, "file not found")
+    try:
+        with open(path, encoding="utf-8") as f:
+            return yaml.safe_load(f)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        at = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(path, f"not valid YAML{at}: {getattr(e, 'problem', e)}") from None
+
+
+# --- the pipeline configuration (configs/default.yaml documents every key) -------------------
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """The first-version IoU tracker (:mod:`eyesky.tracking.iou`)."""
+
+    iou_threshold: float = 0.3
+    max_age: int = 15
+    min_hits: int = 3
+    min_score: float = 0.1
+
+
+@dataclass(frozen=True)
+class LocalizerConfig:
+    """The paper's ``Det+Flat_Ground_Asmp`` back-projection (:mod:`eyesky.frontend.flatground`)."""
+
+    ground_height: float = 0.0
+    max_range: float = 500.0
+    min_depression_deg: float = 1.0
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    summary_every: int = 30
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Everything ``eyesky run`` needs beyond the flight itself."""
+
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    localizer: LocalizerConfig = field(default_factory=LocalizerConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
+
+
+def default_config_path() -> Path:
+    """The shipped ``configs/default.yaml``."""
+    return Path(str(resources.files("eyesky.configs").joinpath("default.yaml")))
+
+
+def load_config(path: str | Path | None = None) -> PipelineConfig:
+    """Load a pipeline config: the default merged with ``path`` (a partial YAML file)."""
+    base = load_yaml(default_config_path()) or {}
+    cfg = from_dict(PipelineConfig, base, default_config_path())
+    if path is None:
+        return cfg
+    override = load_yaml(path) or {}
+    merged = _merge(to_dict(cfg), override, str(path))
+    return from_dict(PipelineConfig, merged, path)
+
+
+def _merge(base: dict[str, Any], over: Any, where: str) -> dict[str, Any]:
+    if not isinstance(over, dict):
+        raise ConfigError(where, f"expected a mapping at the top, got {over!r}")
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v, where)
+        else:
+            out[k] = v
+    return out

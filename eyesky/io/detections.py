@@ -1,0 +1,194 @@
+"""MOTChallenge / VisDrone-MOT text files: detections, ground truth and tracker results.
+
+All three are comma-separated rows with a frame number first (1-based) and a box
+``bb_left, bb_top, bb_width, bb_height`` in 0-based OpenCV pixels (FORMATS.md).
+
+- detections, ``mot``:      ``frame,-1,l,t,w,h,score,-1,-1,-1``
+- detections, ``visdrone``: ``frame,-1,l,t,w,h,score,category,truncation,occlusion``
+- ground truth (gt.txt):    ``frame,id,l,t,w,h,1,class,visibility``
+- results (tracks.txt):     ``frame,id,l,t,w,h,conf,east,north,up``
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from eyesky.errors import DetectionsError
+from eyesky.records import Boxes
+
+logger = logging.getLogger(__name__)
+
+FORMATS = ("mot", "visdrone")
+
+
+def _read_rows(path: Path, min_cols: int, what: str, allow_empty: bool) -> np.ndarray:
+    """Parse a comma-separated numeric file into an (N, C) float array, with clear errors."""
+    path = Path(path)
+    if not path.is_file():
+        raise DetectionsError(path, f"{what} file not found")
+    rows: list[list[float]] = []
+    ncols = None
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for lineno, line in enumerate(f, start=1):
+            s = line.strip()
+            if not s or s.startswith("#"):
+                continue
+            parts = [p.strip() for p in s.replace(";", ",").split(",")]
+            if len(parts) == 1:  # whitespace-separated variant
+                parts = s.split()
+            if len(parts) < min_cols:
+                raise DetectionsError(
+                    path, f"line {lineno}: expected at least {min_cols} columns, got {len(parts)}"
+                )
+            try:
+                vals = [float(p) if p not in ("", "nan", "NaN") else np.nan for p in parts]
+            except ValueError:
+                raise DetectionsError(path, f"line {lineno}: not a number in {s[:60]!r}") from None
+            if ncols is None:
+                ncols = len(vals)
+            vals = (vals + [np.nan] * ncols)[:ncols] if len(vals) != ncols else vals
+            rows.append(vals)
+    if not rows:
+        if allow_empty:
+            return np.zeros((0, min_cols))
+        raise DetectionsError(path, f"{what} file holds no rows")
+    a = np.asarray(rows, dtype=float)
+    if not np.all(np.isfinite(a[:, :6])):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(a[:, :6]), axis=1))[0])
+        raise DetectionsError(path, f"row {bad + 1}: frame/id/box has a NaN or infinite value")
+    if np.any(a[:, 0] < 1) or np.any(a[:, 0] != np.round(a[:, 0])):
+        raise DetectionsError(path, "frame numbers must be integers >= 1 (MOTChallenge is 1-based)")
+    if np.any(a[:, 4] <= 0) or np.any(a[:, 5] <= 0):
+        bad = int(np.flatnonzero((a[:, 4] <= 0) | (a[:, 5] <= 0))[0])
+        raise DetectionsError(path, f"row {bad + 1}: box width and height must be positive")
+    return a
+
+
+def read_detections(path: str | Path, format: str = "mot", allow_empty: bool = False) -> Boxes:
+    """Read a detection file (``mot`` or ``visdrone``) into :class:`Boxes` (id = -1).
+
+    VisDrone categories 0 (ignored region) and 11 (others) are dropped.  An empty file is an
+    error unless ``allow_empty`` (a flight where the detector saw nothing is legal, but an
+    empty file is more often a mistake).
+    """
+    if format not in FORMATS:
+        raise DetectionsError(
+            path, f"unknown detection format {format!r}; expected mot or visdrone"
+        )
+    a = _read_rows(Path(path), 7, "detection", allow_empty)
+    if len(a) == 0:
+        return Boxes.empty()
+    category = None
+    if format == "visdrone":
+        if a.shape[1] < 8:
+            raise DetectionsError(path, "visdrone rows need 8+ columns (category in column 8)")
+        category = a[:, 7].astype(np.int64)
+        keep = (category != 0) & (category != 11)
+        a, category = a[keep], category[keep]
+    score = a[:, 6]
+    if np.any(~np.isfinite(score)):
+        raise DetectionsError(path, "a score is NaN")
+    b = Boxes.from_arrays(frame=a[:, 0], ltwh=a[:, 2:6], score=score, category=category)
+    logger.debug("%s: %d detections in %d frames", path, len(b), len(b.frames))
+    return b
+
+
+def write_detections(path: str | Path, boxes: Boxes, format: str = "visdrone") -> None:
+    """Write detections in ``mot`` or ``visdrone`` format (sorted by frame)."""
+    if format not in FORMATS:
+        raise ValueError(f"format must be mot or visdrone, not {format!r}")
+    order = np.lexsort((np.arange(len(boxes)), boxes.frame))
+    with open(path, "w", encoding="utf-8") as f:
+        for i in order:
+            l, t, w, h = boxes.ltwh[i]
+            head = f"{boxes.frame[i]},-1,{l:.2f},{t:.2f},{w:.2f},{h:.2f},{boxes.score[i]:.4f}"
+            if format == "mot":
+                f.write(head + ",-1,-1,-1\n")
+            else:
+                vis = boxes.visibility[i]
+                occl = 0 if not np.isfinite(vis) else (0 if vis > 0.99 else 1 if vis > 0.5 else 2)
+                f.write(head + f",{max(int(boxes.category[i]), 0)},0,{occl}\n")
+
+
+def read_ground_truth(path: str | Path) -> Boxes:
+    """Read MOTChallenge ``gt.txt`` (frame,id,l,t,w,h,conf,class,visibility)."""
+    a = _read_rows(Path(path), 6, "ground-truth", allow_empty=False)
+    n = a.shape[1]
+    return Boxes.from_arrays(
+        frame=a[:, 0],
+        id=a[:, 1],
+        ltwh=a[:, 2:6],
+        score=a[:, 6] if n > 6 else None,
+        category=a[:, 7] if n > 7 else None,
+        visibility=a[:, 8] if n > 8 else None,
+    )
+
+
+def write_ground_truth(path: str | Path, boxes: Boxes) -> None:
+    """Write MOTChallenge ``gt.txt``: ``frame,id,l,t,w,h,1,class,visibility``."""
+    order = np.lexsort((boxes.id, boxes.frame))
+    with open(path, "w", encoding="utf-8") as f:
+        for i in order:
+            l, t, w, h = boxes.ltwh[i]
+            vis = boxes.visibility[i] if np.isfinite(boxes.visibility[i]) else 1.0
+            f.write(
+                f"{boxes.frame[i]},{boxes.id[i]},{l:.2f},{t:.2f},{w:.2f},{h:.2f},1,"
+                f"{int(boxes.category[i])},{vis:.3f}\n"
+            )
+
+
+def read_tracks(path: str | Path, allow_empty: bool = True) -> Boxes:
+    """Read MOTChallenge results with world columns (``tracks.txt``); -1/empty world -> NaN."""
+    a = _read_rows(Path(path), 6, "tracks", allow_empty=allow_empty)
+    if len(a) == 0:
+        return Boxes.empty()
+    n = a.shape[1]
+    world = np.full((len(a), 3), np.nan)
+    if n >= 10:
+        world = a[:, 7:10].copy()
+        # MOTChallenge puts -1 in unused x,y,z columns: all three -1 means "no estimate".
+        world[np.all(world == -1, axis=1)] = np.nan
+    return Boxes.from_arrays(
+        frame=a[:, 0], id=a[:, 1], ltwh=a[:, 2:6], score=a[:, 6] if n > 6 else None, world=world
+    )
+
+
+def format_track_row(frame: int, id: int, ltwh: np.ndarray, conf: float, world: np.ndarray) -> str:
+    """One ``tracks.txt`` row; a missing world estimate is written as empty fields."""
+    l, t, w, h = ltwh
+    if np.all(np.isfinite(world)):
+        xyz = f"{world[0]:.3f},{world[1]:.3f},{world[2]:.3f}"
+    else:
+        xyz = ",,"
+    return f"{frame},{id},{l:.2f},{t:.2f},{w:.2f},{h:.2f},{conf:.4f},{xyz}\n"
+
+
+def write_tracks(path: str | Path, boxes: Boxes, no_world: str = "") -> None:
+    """Write ``tracks.txt`` (MOTChallenge results + east,north,up).
+
+    ``no_world``: what to write in the world columns where there is no estimate: empty
+    fields (default, FORMATS.md) or ``"-1"`` (the MOTChallenge convention for 2D-only
+    results, used by ``eyesky track``).
+    """
+    order = np.lexsort((boxes.id, boxes.frame))
+    with open(path, "w", encoding="utf-8") as f:
+        for i in order:
+            if no_world == "-1" and not np.all(np.isfinite(boxes.world[i])):
+                l, t, w, h = boxes.ltwh[i]
+                f.write(
+                    f"{boxes.frame[i]},{boxes.id[i]},{l:.2f},{t:.2f},{w:.2f},{h:.2f},"
+                    f"{boxes.score[i]:.4f},-1,-1,-1\n"
+                )
+            else:
+                f.write(
+                    format_track_row(
+                        int(boxes.frame[i]),
+                        int(boxes.id[i]),
+                        boxes.ltwh[i],
+                        float(boxes.score[i]),
+                        boxes.world[i],
+                    )
+                )

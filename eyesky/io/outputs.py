@@ -1,0 +1,337 @@
+"""The files of a run folder (FORMATS.md "A run"), written as the run goes and read back.
+
+``tracks.txt``, ``objects.csv``, ``camera.tum`` and ``measurements.jsonl`` are appended frame by
+frame and flushed, so a run that is killed keeps every frame already written; ``summary.json``
+is rewritten atomically (temp file + rename) as the run progresses.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from eyesky.errors import EyeskyError
+from eyesky.io.detections import format_track_row
+from eyesky.records import CATEGORY_IDS, Boxes, Trajectory, category_name
+
+OBJECTS_HEADER = (
+    "frame,time,id,class,east,north,up,sigma_east,sigma_north,sigma_up,range_m,lat,lon,alt"
+)
+OBJECTS_3D_HEADER = "frame,id,class,east,north,up"
+
+
+# --- TUM trajectories --------------------------------------------------------------------------
+
+
+def format_tum_row(t: float, p: np.ndarray, q: np.ndarray) -> str:
+    """``time tx ty tz qx qy qz qw``."""
+    return f"{t:.6f} {p[0]:.6f} {p[1]:.6f} {p[2]:.6f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}\n"
+
+
+def write_tum(path: str | Path, traj: Trajectory) -> None:
+    """Write a TUM trajectory (world_T_cam; time = video time)."""
+    with open(path, "w", encoding="utf-8") as f:
+        for i in range(len(traj)):
+            f.write(format_tum_row(float(traj.t[i]), traj.world_p_cam[i], traj.world_q_cam[i]))
+
+
+def read_tum(path: str | Path) -> Trajectory:
+    """Read a TUM trajectory file (``#`` comments allowed)."""
+    path = Path(path)
+    if not path.is_file():
+        raise EyeskyError(path, "trajectory file not found")
+    try:
+        a = np.loadtxt(path, comments="#", ndmin=2)
+    except ValueError as e:
+        raise EyeskyError(path, f"not a TUM trajectory ({e})") from None
+    if a.size == 0:
+        return Trajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 4)))
+    if a.shape[1] != 8:
+        raise EyeskyError(path, f"TUM rows have 8 columns (t x y z qx qy qz qw), got {a.shape[1]}")
+    if not np.all(np.isfinite(a)):
+        raise EyeskyError(path, "trajectory holds NaN or infinite values")
+    q = a[:, 4:8] / np.linalg.norm(a[:, 4:8], axis=1, keepdims=True)
+    return Trajectory(a[:, 0].copy(), a[:, 1:4].copy(), q)
+
+
+# --- ground-truth 3D object positions ----------------------------------------------------------
+
+
+def write_objects_3d(path: str | Path, boxes: Boxes) -> None:
+    """``gt/objects_3d.csv``: frame,id,class,east,north,up (class as a VisDrone name)."""
+    order = np.lexsort((boxes.id, boxes.frame))
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(OBJECTS_3D_HEADER + "\n")
+        for i in order:
+            e, n, u = boxes.world[i]
+            f.write(
+                f"{boxes.frame[i]},{boxes.id[i]},{category_name(boxes.category[i])},"
+                f"{e:.4f},{n:.4f},{u:.4f}\n"
+            )
+
+
+def read_objects_3d(path: str | Path) -> dict[tuple[int, int], tuple[str, np.ndarray]]:
+    """``gt/objects_3d.csv`` -> {(frame, id): (class, (3,) east,north,up)}."""
+    path = Path(path)
+    if not path.is_file():
+        raise EyeskyError(path, "objects_3d.csv not found")
+    out: dict[tuple[int, int], tuple[str, np.ndarray]] = {}
+    with open(path, encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        need = set(OBJECTS_3D_HEADER.split(","))
+        if reader.fieldnames is None or not need <= set(reader.fieldnames):
+            raise EyeskyError(path, f"header must hold {OBJECTS_3D_HEADER}")
+        for k, row in enumerate(reader, start=2):
+            try:
+                key = (int(row["frame"]), int(row["id"]))
+                xyz = np.array([float(row["east"]), float(row["north"]), float(row["up"])])
+            except (TypeError, ValueError):
+                raise EyeskyError(path, f"line {k}: bad number") from None
+            out[key] = (row["class"], xyz)
+    return out
+
+
+def attach_world(boxes: Boxes, objects: dict[tuple[int, int], tuple[str, np.ndarray]]) -> Boxes:
+    """Ground-truth boxes with their ``world`` column filled from objects_3d (NaN if absent)."""
+    world = np.full((len(boxes), 3), np.nan)
+    for i in range(len(boxes)):
+        hit = objects.get((int(boxes.frame[i]), int(boxes.id[i])))
+        if hit is not None:
+            world[i] = hit[1]
+    return boxes.with_world(world)
+
+
+# --- objects.csv -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ObjectEstimate:
+    """One row of ``objects.csv``: an object's estimated ground point at one frame.
+
+    ``world_p_obj``: (3,) east, north, up [m]; ``sigma``: (3,) 1-σ [m] (NaN unknown);
+    ``range_m``: camera centre -> object [m]; ``geodetic``: (lat, lon, alt) or None.
+    """
+
+    frame: int
+    time: float
+    id: int
+    category: str
+    world_p_obj: np.ndarray
+    sigma: np.ndarray
+    range_m: float
+    geodetic: tuple[float, float, float] | None = None
+
+
+def _f(x: float, digits: int = 3) -> str:
+    return "" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def format_object_row(o: ObjectEstimate) -> str:
+    lat, lon, alt = o.geodetic if o.geodetic is not None else (math.nan, math.nan, math.nan)
+    e, n, u = o.world_p_obj
+    se, sn, su = o.sigma
+    return (
+        f"{o.frame},{o.time:.4f},{o.id},{o.category},{_f(e)},{_f(n)},{_f(u)},"
+        f"{_f(se)},{_f(sn)},{_f(su)},{_f(o.range_m)},{_f(lat, 8)},{_f(lon, 8)},{_f(alt)}\n"
+    )
+
+
+def read_objects(path: str | Path) -> list[ObjectEstimate]:
+    """Read ``objects.csv`` back (empty fields -> NaN / None)."""
+    path = Path(path)
+    if not path.is_file():
+        raise EyeskyError(path, "objects.csv not found")
+
+    def num(s: str) -> float:
+        return float(s) if s not in ("", None) else math.nan
+
+    out = []
+    with open(path, encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        if reader.fieldnames is None or ",".join(reader.fieldnames) != OBJECTS_HEADER:
+            raise EyeskyError(path, f"header must be {OBJECTS_HEADER}")
+        for k, r in enumerate(reader, start=2):
+            try:
+                geo = None
+                if r["lat"] not in ("", None):
+                    geo = (num(r["lat"]), num(r["lon"]), num(r["alt"]))
+                out.append(
+                    ObjectEstimate(
+                        frame=int(r["frame"]),
+                        time=float(r["time"]),
+                        id=int(r["id"]),
+                        category=r["class"],
+                        world_p_obj=np.array([num(r["east"]), num(r["north"]), num(r["up"])]),
+                        sigma=np.array(
+                            [num(r["sigma_east"]), num(r["sigma_north"]), num(r["sigma_up"])]
+                        ),
+                        range_m=num(r["range_m"]),
+                        geodetic=geo,
+                    )
+                )
+            except (TypeError, ValueError):
+                raise EyeskyError(path, f"line {k}: bad value") from None
+    return out
+
+
+# --- ground.json, summary.json, measurements.jsonl ---------------------------------------------
+
+
+def write_json_atomic(path: str | Path, data: Any) -> None:
+    """Write JSON through a temp file + rename, so a reader never sees half a file."""
+    path = Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=2, default=_json_default, allow_nan=False)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.floating):
+        return float(x)
+    if isinstance(x, Path):
+        return str(x)
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def clean_json(x: Any) -> Any:
+    """NaN/inf -> None recursively (JSON has no NaN)."""
+    if isinstance(x, dict):
+        return {k: clean_json(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [clean_json(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return clean_json(x.tolist())
+    if isinstance(x, float | np.floating) and not math.isfinite(float(x)):
+        return None
+    return x
+
+
+def read_json(path: str | Path) -> Any:
+    path = Path(path)
+    if not path.is_file():
+        raise EyeskyError(path, "file not found")
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except json.JSONDecodeError as e:
+        raise EyeskyError(path, f"not valid JSON (line {e.lineno}: {e.msg})") from None
+
+
+def read_measurements(path: str | Path) -> Iterator[dict[str, Any]]:
+    """Yield the per-frame measurement records of ``measurements.jsonl``.
+
+    A last line cut short by a killed run is skipped; a bad line elsewhere is an error.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise EyeskyError(path, "measurements file not found")
+    with open(path, encoding="utf-8") as f:
+        lines = f.readlines()
+    for k, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            yield json.loads(line)
+        except json.JSONDecodeError:
+            if k == len(lines) and not line.endswith("\n"):
+                return
+            raise EyeskyError(path, f"line {k}: not valid JSON") from None
+
+
+class RunWriter:
+    """Streams a run's per-frame outputs to ``out_dir`` (FORMATS.md "A run").
+
+    Use as a context manager; :meth:`frame` appends one frame's tracks, objects, camera pose
+    and measurements and flushes; :meth:`summary` rewrites ``summary.json`` atomically.
+    """
+
+    def __init__(self, out_dir: str | Path) -> None:
+        self.out = Path(out_dir)
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise EyeskyError(self.out, f"cannot create output folder ({e.strerror})") from None
+        self._files: dict[str, TextIO] = {}
+        for name in ("tracks.txt", "objects.csv", "camera.tum", "measurements.jsonl"):
+            self._files[name] = open(self.out / name, "w", encoding="utf-8")
+        self._files["objects.csv"].write(OBJECTS_HEADER + "\n")
+        self.frames_written = 0
+
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def frame(
+        self,
+        tracks: Boxes,
+        objects: list[ObjectEstimate],
+        camera: tuple[float, np.ndarray, np.ndarray] | None,
+        measurements: dict[str, Any] | None,
+    ) -> None:
+        """Append one frame.  ``camera``: (time, world_p_cam (3,), world_q_cam (4,) xyzw)."""
+        ft = self._files["tracks.txt"]
+        for i in range(len(tracks)):
+            ft.write(
+                format_track_row(
+                    int(tracks.frame[i]),
+                    int(tracks.id[i]),
+                    tracks.ltwh[i],
+                    float(tracks.score[i]),
+                    tracks.world[i],
+                )
+            )
+        fo = self._files["objects.csv"]
+        for o in objects:
+            fo.write(format_object_row(o))
+        if camera is not None and np.all(np.isfinite(camera[1])) and np.all(np.isfinite(camera[2])):
+            self._files["camera.tum"].write(format_tum_row(camera[0], camera[1], camera[2]))
+        if measurements is not None:
+            self._files["measurements.jsonl"].write(
+                json.dumps(clean_json(measurements), default=_json_default) + "\n"
+            )
+        for f in self._files.values():
+            f.flush()
+        self.frames_written += 1
+
+    def ground(self, data: Any) -> None:
+        write_json_atomic(self.out / "ground.json", clean_json(data))
+
+    def summary(self, data: Any) -> None:
+        write_json_atomic(self.out / "summary.json", clean_json(data))
+
+    def close(self) -> None:
+        for f in self._files.values():
+            f.close()
+        self._files = {}
+
+
+__all__ = [
+    "CATEGORY_IDS",
+    "ObjectEstimate",
+    "RunWriter",
+    "attach_world",
+    "read_json",
+    "read_measurements",
+    "read_objects",
+    "read_objects_3d",
+    "read_tum",
+    "write_json_atomic",
+    "write_objects_3d",
+    "write_tum",
+]

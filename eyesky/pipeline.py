@@ -1,0 +1,261 @@
+"""``eyesky run``: io -> frontend -> tracking -> localisation -> outputs, streamed frame by frame.
+
+This first version uses the simplest honest components — the IoU tracker
+(:mod:`eyesky.tracking.iou`) and the paper's ``Det+Flat_Ground_Asmp`` localiser
+(:mod:`eyesky.frontend.flatground`) — so that every later stage replaces one part and is
+measured against it.  Outputs are appended as each frame is done (a killed run keeps every
+frame already written) and ``summary.json`` records how far the run got.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eyesky import __version__
+from eyesky.config import PipelineConfig, to_dict
+from eyesky.errors import EyeskyError
+from eyesky.frames import enu_to_geodetic
+from eyesky.frontend.flatground import Mount, backproject_flat, camera_state
+from eyesky.io.flight import load_flight
+from eyesky.io.outputs import ObjectEstimate, RunWriter
+from eyesky.io.video import open_frames
+from eyesky.records import Boxes, Telemetry, Trajectory, category_name
+from eyesky.tracking.iou import IouTracker
+
+logger = logging.getLogger(__name__)
+
+#: progress(frames_done, frames_total, info) — info holds e.g. "objects" in view.
+Progress = Callable[[int, int, dict[str, Any]], None]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a run did: where it wrote, how far it got, and how fast."""
+
+    out_dir: Path
+    frames_done: int
+    frames_total: int
+    tracks: int
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def complete(self) -> bool:
+        return self.frames_done == self.frames_total
+
+    @property
+    def fps(self) -> float:
+        total = self.timings_s.get("total", math.nan)
+        return self.frames_done / total if total > 0 else math.nan
+
+
+@dataclass(frozen=True)
+class _TelemetryAtFrames:
+    """Telemetry interpolated at every frame time (vectorised once, read per frame)."""
+
+    attitude: np.ndarray  # (N, 3) rad, NaN where missing
+    baro_alt: np.ndarray  # (N,) m
+    gps_enu: np.ndarray  # (N, 3) m
+
+
+def _sample(telemetry: Telemetry, log_times: np.ndarray) -> _TelemetryAtFrames:
+    n = len(log_times)
+    att = (
+        telemetry.attitude.at(log_times)
+        if telemetry.attitude is not None
+        else np.full((n, 3), np.nan)
+    )
+    baro = (
+        telemetry.baro.at(log_times)[:, telemetry.baro.columns.index("alt")]
+        if telemetry.baro is not None
+        else np.full(n, np.nan)
+    )
+    if telemetry.gps is not None and len(telemetry.gps) > 1:
+        g = telemetry.gps
+        idx = [g.columns.index(c) for c in ("east", "north", "up")]
+        gps = g.at(log_times)[:, idx]
+    else:
+        gps = np.full((n, 3), np.nan)
+    return _TelemetryAtFrames(att, baro, gps)
+
+
+def run_flight(
+    flight_dir: str | Path,
+    out_dir: str | Path,
+    config: PipelineConfig | None = None,
+    progress: Progress | None = None,
+) -> RunResult:
+    """Run the pipeline over a flight folder and write the run folder (FORMATS.md)."""
+    config = config or PipelineConfig()
+    t_start = time.perf_counter()
+    flight = load_flight(flight_dir)
+    m = flight.manifest
+    frames = open_frames(flight.root / m.video, fps=m.fps)  # type: ignore[attr-defined]
+    n = len(frames)
+    mount = Mount(
+        m.mount.mode,  # type: ignore[attr-defined]
+        math.radians(m.mount.roll_deg),  # type: ignore[attr-defined]
+        math.radians(m.mount.pitch_deg),  # type: ignore[attr-defined]
+        math.radians(m.mount.yaw_deg),  # type: ignore[attr-defined]
+    )
+    video_t = (np.arange(1, n + 1) - 1) / frames.fps
+    log_t = m.first_frame_time + video_t  # type: ignore[attr-defined]
+    tel = _sample(flight.telemetry, log_t)
+    missing = np.flatnonzero(
+        ~np.isfinite(tel.baro_alt) | ~np.all(np.isfinite(tel.attitude), axis=1)
+    )
+    if len(missing):
+        logger.warning(
+            "%s: no barometer/attitude sample at %d of %d frames (first: %d): no 3D there",
+            flight.telemetry.source,
+            len(missing),
+            n,
+            missing[0] + 1,
+        )
+    home = flight.telemetry.home
+    dets_by_frame = flight.detections.by_frame()
+    tracker = IouTracker(config.tracker)
+    timings = {"read_frames": 0.0, "tracking": 0.0, "localization": 0.0, "write": 0.0}
+    load_s = time.perf_counter() - t_start
+    track_ids: set[int] = set()
+    done = 0
+    status = "running"
+    error = None
+
+    def summary() -> dict[str, Any]:
+        total = time.perf_counter() - t_start
+        return {
+            "eyesky_version": __version__,
+            "flight": str(Path(flight_dir).resolve()),
+            "status": status,
+            "error": error,
+            "frames_done": done,
+            "frames_total": n,
+            "last_frame": done,
+            "tracks": len(track_ids),
+            "detections": len(flight.detections),
+            "telemetry": {
+                "source": str(flight.telemetry.source),
+                "baro": len(flight.telemetry.baro or ()),
+                "attitude": len(flight.telemetry.attitude or ()),
+                "gps": len(flight.telemetry.gps or ()),
+                "home": None if home is None else list(home.as_tuple()),
+                "frames_without_telemetry": len(missing),
+            },
+            "components": {"tracker": "iou", "localizer": "flat_ground", "camera": "telemetry"},
+            "timings_s": {"load": load_s, **timings, "total": total},
+            "fps": {
+                "end_to_end": done / total if total > 0 else None,
+                **{k: (done / v if v > 0 else None) for k, v in timings.items()},
+            },
+            "config": to_dict(config),
+        }
+
+    with RunWriter(out_dir) as writer:
+        writer.ground(
+            {
+                "model": "flat",
+                "planes": [
+                    {
+                        "t_start": float(video_t[0]) if n else 0.0,
+                        "t_end": float(video_t[-1]) if n else 0.0,
+                        "normal": [0.0, 0.0, 1.0],
+                        "height": config.localizer.ground_height,
+                        "covariance": None,
+                    }
+                ],
+            }
+        )
+        writer.summary(summary())
+        try:
+            for k in range(1, n + 1):
+                i = k - 1
+                t0 = time.perf_counter()
+                frames.read(k)  # the image: checks every frame is there (VO will use it)
+                t1 = time.perf_counter()
+                tracks = tracker.update(dets_by_frame.get(k, Boxes.empty()))
+                t2 = time.perf_counter()
+                state = camera_state(tel.attitude[i], tel.baro_alt[i], tel.gps_enu[i, :2], mount)
+                world, rng = backproject_flat(
+                    flight.camera, state, tracks.bottom_centre, config.localizer
+                )
+                tracks = tracks.with_world(world)
+                geo = (
+                    enu_to_geodetic(world, home.as_tuple())
+                    if home is not None and len(world)
+                    else None
+                )
+                objects = [
+                    ObjectEstimate(
+                        frame=k,
+                        time=float(video_t[i]),
+                        id=int(tracks.id[j]),
+                        category=category_name(tracks.category[j]),
+                        world_p_obj=world[j],
+                        sigma=np.full(3, np.nan),
+                        range_m=float(rng[j]),
+                        geodetic=None if geo is None else tuple(geo[j]),
+                    )
+                    for j in range(len(tracks))
+                    if np.all(np.isfinite(world[j]))
+                ]
+                t3 = time.perf_counter()
+                cam = None
+                if state.valid:
+                    q = Trajectory.from_matrices(
+                        [video_t[i]], state.world_R_cam[None], state.world_p_cam[None]
+                    )
+                    cam = (float(video_t[i]), state.world_p_cam, q.world_q_cam[0])
+                writer.frame(
+                    tracks,
+                    objects,
+                    cam,
+                    {
+                        "frame": k,
+                        "time": float(video_t[i]),
+                        "log_time": float(log_t[i]),
+                        "attitude": tel.attitude[i].tolist(),
+                        "baro_alt": float(tel.baro_alt[i]),
+                        "gps_enu": tel.gps_enu[i].tolist(),
+                        "tracks": [
+                            [
+                                int(tracks.id[j]),
+                                *map(float, tracks.ltwh[j]),
+                                float(tracks.score[j]),
+                                int(tracks.category[j]),
+                            ]
+                            for j in range(len(tracks))
+                        ],
+                    },
+                )
+                track_ids.update(int(x) for x in tracks.id)
+                t4 = time.perf_counter()
+                timings["read_frames"] += t1 - t0
+                timings["tracking"] += t2 - t1
+                timings["localization"] += t3 - t2
+                timings["write"] += t4 - t3
+                done = k
+                if progress is not None:
+                    progress(k, n, {"objects": len(tracks)})
+                if k % config.output.summary_every == 0:
+                    writer.summary(summary())
+            status = "complete"
+        except EyeskyError as e:
+            status, error = "failed", str(e)
+            raise
+        except KeyboardInterrupt:
+            status, error = "interrupted", "interrupted by the user"
+            raise
+        finally:
+            writer.summary(summary())
+    total = time.perf_counter() - t_start
+    return RunResult(
+        Path(out_dir), done, n, len(track_ids), {"load": load_s, **timings, "total": total}
+    )

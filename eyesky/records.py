@@ -1,0 +1,369 @@
+"""Typed records passed between stages (readers -> frontend -> backend -> writers).
+
+Arrays carry their shapes and units in the field docs.  Records are frozen: a stage returns new
+records and never mutates its input.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+#: VisDrone-MOT categories (FORMATS.md); 0 and 11 are ignored regions / others.
+VISDRONE_CATEGORIES: dict[int, str] = {
+    0: "ignored",
+    1: "pedestrian",
+    2: "people",
+    3: "bicycle",
+    4: "car",
+    5: "van",
+    6: "truck",
+    7: "tricycle",
+    8: "awning-tricycle",
+    9: "bus",
+    10: "motor",
+    11: "others",
+}
+CATEGORY_IDS: dict[str, int] = {name: k for k, name in VISDRONE_CATEGORIES.items()}
+
+
+def category_name(category: int) -> str:
+    """VisDrone category number -> name ("unknown" for anything else, e.g. -1 in MOT files)."""
+    return VISDRONE_CATEGORIES.get(int(category), "unknown")
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole intrinsics in 0-based OpenCV pixel coordinates, with OpenCV distortion."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    @classmethod
+    def from_hfov(cls, width: int, height: int, hfov_deg: float) -> Camera:
+        """Square pixels, ``f = (w/2) / tan(hfov/2)``, principal point ((W-1)/2, (H-1)/2)."""
+        f = (width / 2.0) / np.tan(np.radians(hfov_deg) / 2.0)
+        return cls(width, height, float(f), float(f), (width - 1) / 2.0, (height - 1) / 2.0)
+
+    @property
+    def K(self) -> Array:
+        """3×3 intrinsic matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def has_distortion(self) -> bool:
+        return any(abs(d) > 0.0 for d in self.distortion)
+
+    def undistort_points(self, uv: ArrayLike) -> Array:
+        """Distorted pixels (N, 2) -> ideal pinhole pixels (N, 2)."""
+        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        if not self.has_distortion or len(uv) == 0:
+            return uv.copy()
+        import cv2
+
+        out = cv2.undistortPoints(uv.reshape(-1, 1, 2), self.K, np.array(self.distortion), P=self.K)
+        return out.reshape(-1, 2)
+
+    def rays(self, uv: ArrayLike) -> Array:
+        """Pixels (N, 2) -> unit viewing rays in the camera optical frame (N, 3)."""
+        uv = self.undistort_points(uv)
+        d = np.stack(
+            [(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy, np.ones(len(uv))],
+            axis=1,
+        )
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+    def project(self, cam_p: ArrayLike) -> Array:
+        """Points in the optical frame (N, 3) [m] -> pixels (N, 2) (no distortion; z>0 assumed)."""
+        p = np.atleast_2d(np.asarray(cam_p, dtype=float))
+        return np.stack(
+            [self.fx * p[:, 0] / p[:, 2] + self.cx, self.fy * p[:, 1] / p[:, 2] + self.cy], axis=1
+        )
+
+
+@dataclass(frozen=True)
+class TimeSeries:
+    """Samples of a vector signal on one clock.
+
+    ``t``: (N,) seconds, strictly increasing.  ``values``: (N, D).  ``columns``: D names.
+    ``angular``: indices of columns that are angles [rad]; they are interpolated on the unit
+    circle and returned wrapped to (-pi, pi].
+    """
+
+    t: Array
+    values: Array
+    columns: tuple[str, ...]
+    angular: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.values.ndim != 2 or self.values.shape != (len(self.t), len(self.columns)):
+            raise ValueError(
+                f"TimeSeries values must be (N={len(self.t)}, D={len(self.columns)}), "
+                f"got {self.values.shape}"
+            )
+        if len(self.t) > 1 and not np.all(np.diff(self.t) > 0):
+            raise ValueError("TimeSeries times must be strictly increasing")
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def start(self) -> float:
+        return float(self.t[0])
+
+    @property
+    def end(self) -> float:
+        return float(self.t[-1])
+
+    def column(self, name: str) -> Array:
+        """The (N,) samples of one column."""
+        return self.values[:, self.columns.index(name)]
+
+    def at(self, times: ArrayLike) -> Array:
+        """Linear interpolation at ``times`` (M,) -> (M, D); NaN outside [start, end]."""
+        times = np.atleast_1d(np.asarray(times, dtype=float))
+        out = np.empty((len(times), len(self.columns)))
+        if len(self.t) == 0:
+            out[:] = np.nan
+            return out
+        for j in range(len(self.columns)):
+            v = self.values[:, j]
+            if j in self.angular:
+                u = np.unwrap(v)
+                r = np.interp(times, self.t, u)
+                out[:, j] = np.angle(np.exp(1j * r))
+            else:
+                out[:, j] = np.interp(times, self.t, v)
+        outside = (times < self.t[0] - 1e-9) | (times > self.t[-1] + 1e-9)
+        out[outside] = np.nan
+        return out
+
+    def between(self, t0: float, t1: float) -> TimeSeries:
+        """The samples with ``t0 <= t <= t1``."""
+        m = (self.t >= t0) & (self.t <= t1)
+        return replace(self, t=self.t[m], values=self.values[m])
+
+
+@dataclass(frozen=True)
+class GeoPoint:
+    """A geodetic point: latitude, longitude [deg, WGS84], altitude [m above MSL]."""
+
+    lat: float
+    lon: float
+    alt: float
+
+    def as_tuple(self) -> tuple[float, float, float]:
+        return (self.lat, self.lon, self.alt)
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """What a flight log holds, on the log's own clock (FORMATS.md: .tlog unix s, .bin TimeUS/1e6).
+
+    - ``baro``: columns ("alt", "pressure"): altitude above the reference [m], pressure [hPa].
+    - ``attitude``: columns ("roll", "pitch", "yaw") [rad], body FRD w.r.t. NED (angular).
+    - ``gps``: 3D fixes only; columns ("east", "north", "up", "lat", "lon", "alt",
+      "satellites", "hdop"): ENU [m] about ``home``, lat/lon [deg], alt [m MSL].
+    - ``home``: the world origin (HOME_POSITION, else the first 3D fix); None without GPS.
+    - ``camera_triggers``: (K,) times of CAMERA_TRIGGER messages [s].
+    """
+
+    source: Path
+    baro: TimeSeries | None
+    attitude: TimeSeries | None
+    gps: TimeSeries | None
+    home: GeoPoint | None
+    camera_triggers: Array = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def start(self) -> float:
+        """Earliest sample time of any kind [s]."""
+        s = [x.start for x in (self.baro, self.attitude, self.gps) if x is not None and len(x)]
+        return min(s) if s else float("nan")
+
+    @property
+    def end(self) -> float:
+        """Latest sample time of any kind [s]."""
+        e = [x.end for x in (self.baro, self.attitude, self.gps) if x is not None and len(x)]
+        return max(e) if e else float("nan")
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start
+
+
+@dataclass(frozen=True)
+class Boxes:
+    """A table of image boxes over frames: detections, ground truth or tracker output.
+
+    ``frame``: (N,) 1-based frame numbers.  ``id``: (N,) track id (-1 for detections).
+    ``ltwh``: (N, 4) bb_left, bb_top, bb_width, bb_height [px].  ``score``: (N,) confidence.
+    ``category``: (N,) VisDrone category number (-1 unknown).  ``visibility``: (N,) in [0, 1]
+    (NaN unknown).  ``world``: (N, 3) east, north, up [m] (NaN where no 3D estimate).
+    """
+
+    frame: IntArray
+    id: IntArray
+    ltwh: Array
+    score: Array
+    category: IntArray
+    visibility: Array
+    world: Array
+
+    @classmethod
+    def empty(cls) -> Boxes:
+        return cls.from_arrays(frame=np.zeros(0, np.int64), ltwh=np.zeros((0, 4)))
+
+    @classmethod
+    def from_arrays(
+        cls,
+        frame: ArrayLike,
+        ltwh: ArrayLike,
+        id: ArrayLike | None = None,
+        score: ArrayLike | None = None,
+        category: ArrayLike | None = None,
+        visibility: ArrayLike | None = None,
+        world: ArrayLike | None = None,
+    ) -> Boxes:
+        """Build from whatever columns exist; missing ones get their neutral defaults."""
+        frame = np.asarray(frame, dtype=np.int64).reshape(-1)
+        n = len(frame)
+        ltwh = np.asarray(ltwh, dtype=float).reshape(n, 4)
+
+        def col(x: ArrayLike | None, fill: float, dtype: type) -> np.ndarray:
+            if x is None:
+                return np.full(n, fill, dtype=dtype)
+            return np.asarray(x, dtype=dtype).reshape(n)
+
+        w = np.full((n, 3), np.nan) if world is None else np.asarray(world, float).reshape(n, 3)
+        return cls(
+            frame=frame,
+            id=col(id, -1, np.int64),
+            ltwh=ltwh,
+            score=col(score, 1.0, np.float64),
+            category=col(category, -1, np.int64),
+            visibility=col(visibility, np.nan, np.float64),
+            world=w,
+        )
+
+    @classmethod
+    def concat(cls, parts: list[Boxes]) -> Boxes:
+        """Stack box tables in order."""
+        if not parts:
+            return cls.empty()
+        return cls(
+            frame=np.concatenate([p.frame for p in parts]),
+            id=np.concatenate([p.id for p in parts]),
+            ltwh=np.concatenate([p.ltwh for p in parts]).reshape(-1, 4),
+            score=np.concatenate([p.score for p in parts]),
+            category=np.concatenate([p.category for p in parts]),
+            visibility=np.concatenate([p.visibility for p in parts]),
+            world=np.concatenate([p.world for p in parts]).reshape(-1, 3),
+        )
+
+    def __len__(self) -> int:
+        return len(self.frame)
+
+    def select(self, mask: ArrayLike) -> Boxes:
+        """Rows where ``mask`` (bool (N,) or indices) holds."""
+        m = np.asarray(mask)
+        return Boxes(
+            frame=self.frame[m],
+            id=self.id[m],
+            ltwh=self.ltwh[m],
+            score=self.score[m],
+            category=self.category[m],
+            visibility=self.visibility[m],
+            world=self.world[m],
+        )
+
+    def in_frame(self, k: int) -> Boxes:
+        """The rows of frame ``k``."""
+        return self.select(self.frame == k)
+
+    def by_frame(self) -> dict[int, Boxes]:
+        """Frame number -> its rows, in one pass (for loops over a whole flight)."""
+        if len(self) == 0:
+            return {}
+        order = np.argsort(self.frame, kind="stable")
+        fr = self.frame[order]
+        starts = np.flatnonzero(np.r_[True, fr[1:] != fr[:-1]])
+        ends = np.r_[starts[1:], len(fr)]
+        return {int(fr[s]): self.select(order[s:e]) for s, e in zip(starts, ends, strict=True)}
+
+    @property
+    def frames(self) -> IntArray:
+        """Sorted unique frame numbers."""
+        return np.unique(self.frame)
+
+    @property
+    def bottom_centre(self) -> Array:
+        """(N, 2) pixel of each box's bottom-centre (the footpoint, paper Sec. 3.4)."""
+        return np.stack(
+            [self.ltwh[:, 0] + self.ltwh[:, 2] / 2.0, self.ltwh[:, 1] + self.ltwh[:, 3]], axis=1
+        )
+
+    def with_world(self, world: ArrayLike) -> Boxes:
+        return replace(self, world=np.asarray(world, dtype=float).reshape(len(self), 3))
+
+    def with_ids(self, ids: ArrayLike) -> Boxes:
+        return replace(self, id=np.asarray(ids, dtype=np.int64).reshape(len(self)))
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Camera poses over time: ``world_T_cam``.
+
+    ``t``: (N,) [s] (video time in outputs).  ``world_p_cam``: (N, 3) [m].
+    ``world_q_cam``: (N, 4) unit quaternions, x y z w (TUM order).
+    """
+
+    t: Array
+    world_p_cam: Array
+    world_q_cam: Array
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @classmethod
+    def from_matrices(
+        cls, t: ArrayLike, world_R_cam: ArrayLike, world_p_cam: ArrayLike
+    ) -> Trajectory:
+        from scipy.spatial.transform import Rotation
+
+        R = np.asarray(world_R_cam, dtype=float).reshape(-1, 3, 3)
+        q = Rotation.from_matrix(R).as_quat()  # x y z w
+        return cls(
+            np.asarray(t, float).reshape(-1), np.asarray(world_p_cam, float).reshape(-1, 3), q
+        )
+
+    @property
+    def world_R_cam(self) -> Array:
+        """(N, 3, 3) rotation matrices."""
+        from scipy.spatial.transform import Rotation
+
+        if len(self) == 0:
+            return np.zeros((0, 3, 3))
+        return Rotation.from_quat(self.world_q_cam).as_matrix()
+
+
+@dataclass(frozen=True)
+class Flight:
+    """A loaded flight folder (see :func:`eyesky.io.flight.load_flight`)."""
+
+    root: Path
+    manifest: object  # eyesky.io.flight.Manifest (kept untyped here to avoid an import cycle)
+    camera: Camera
+    telemetry: Telemetry
+    detections: Boxes
