@@ -1,0 +1,58 @@
+"""GTSAM factors of eyesky, one module per factor (importable as ``eyesky.factors``).
+
+Each module has a pure ``residual(...) -> (r, jacobians)`` with analytic Jacobians ``res_D_x``
+on gtsam's tangent spaces, and a ``make_..._factor`` constructor.  All but one return gtsam
+built-ins (C++, no Python callback):
+
+=====================  ========================================  ===========================
+module                 factor                                    keys
+=====================  ========================================  ===========================
+``vo``                 ``BetweenFactorPose3``                    Pose3, Pose3
+``baro``               ``BarometricFactor`` (+ bias priors)      Pose3, double
+``attitude``           ``PriorFactorPose3``, rank-3 noise        Pose3
+``gps``                ``GPSFactor``, robust noise               Pose3
+``plane``              ``OrientedPlane3Factor``                  Pose3, OrientedPlane3
+``footpoint``          ``GenericProjectionFactorCal3_S2``        Pose3, Point3
+``motion``             ``WnoaMotionFactorPoint3``                Point3 ×4 (p, v, p', v')
+``point_on_plane``     ``CustomFactor`` (or a linearised         Point3, OrientedPlane3
+                       ``LinearContainerFactor``)
+=====================  ========================================  ===========================
+
+Pose keys are ``world_T_cam``: rotation optical → ENU world, translation the camera centre [m].
+
+Example::
+
+    from eyesky import factors
+    graph.add(factors.make_footpoint_factor(X(k), P(j), uv, factors.calibration(fx, fy, cx, cy)))
+    graph.add(factors.make_point_on_plane_factor(P(j), G(0), sigma=0.2))
+"""
+
+from __future__ import annotations
+
+from .attitude import make_attitude_factor
+from .baro import make_baro_factor, make_bias_prior, make_bias_walk, pressure_kpa_for_height
+from .footpoint import calibration, make_footpoint_factor
+from .gps import make_gps_factor
+from .motion import Q_DEFAULTS, make_motion_factor, process_covariance, q_for
+from .plane import make_plane_factor
+from .point_on_plane import make_linear_point_on_plane_factor, make_point_on_plane_factor
+from .vo import make_vo_factor
+
+__all__ = [
+    "Q_DEFAULTS",
+    "calibration",
+    "make_attitude_factor",
+    "make_baro_factor",
+    "make_bias_prior",
+    "make_bias_walk",
+    "make_footpoint_factor",
+    "make_gps_factor",
+    "make_linear_point_on_plane_factor",
+    "make_motion_factor",
+    "make_plane_factor",
+    "make_point_on_plane_factor",
+    "make_vo_factor",
+    "pressure_kpa_for_height",
+    "process_covariance",
+    "q_for",
+]
