@@ -41,7 +41,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO
     logging.basicConfig(level=level, format="eyesky: %(levelname)s: %(message)s")
     # Libraries we call are chatty at INFO; keep our own messages readable.
-    for noisy in ("matplotlib", "PIL", "numexpr"):
+    for noisy in ("matplotlib", "PIL", "numexpr", "evo"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
     try:
         return int(args.func(args) or 0)

@@ -1,0 +1,73 @@
+"""Whole flights: simulate -> run -> eval, with error bounds, and what a broken flight does."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from eyesky.cli.main import main
+from eyesky.evaluation.run import evaluate_run
+from eyesky.io.outputs import read_json, read_measurements, read_objects, read_tum
+from eyesky.pipeline import run_flight
+from eyesky.sim import simulate_flight
+
+
+@pytest.fixture(scope="module")
+def small_flight(tmp_path_factory):
+    root = tmp_path_factory.mktemp("flight")
+    simulate_flight(root / "grass", scene="grass", seed=3, frames=45, width=480, height=270)
+    return root / "grass"
+
+
+def test_run_and_score_a_simulated_flight(small_flight, tmp_path):
+    out = tmp_path / "run"
+    progress = []
+    result = run_flight(small_flight, out, progress=lambda d, n, info: progress.append((d, n)))
+    assert result.complete and result.frames_done == 45 and progress[-1] == (45, 45)
+    summary = read_json(out / "summary.json")
+    assert summary["status"] == "complete" and summary["frames_done"] == 45
+    assert summary["fps"]["end_to_end"] > 0 and "tracking" in summary["timings_s"]
+    assert len(read_tum(out / "camera.tum")) == 45
+    assert len(list(read_measurements(out / "measurements.jsonl"))) == 45
+    objs = read_objects(out / "objects.csv")
+    assert objs and all(o.geodetic is not None for o in objs)  # the sim logs GPS
+
+    report = evaluate_run(out, small_flight)
+    # The flat-ground baseline on a sloped, noisy flight: metres, not centimetres, but bounded.
+    assert report.localization.coverage[0] > 0.5
+    assert 0.05 < report.localization.absolute.overall.mean < 6.0
+    assert report.mot.mota > 0.3 and report.mot.idf1 > 0.4
+    assert report.trajectory["none"].rmse < 5.0  # GPS + baro camera positions
+    text = report.to_markdown()
+    assert "overall" in text and "HOTA" in text
+
+
+def test_cli_run_eval_and_a_corrupt_frame_keeps_what_was_done(small_flight, tmp_path, capsys):
+    flight = tmp_path / "flight"
+    shutil.copytree(small_flight, flight)
+    frames = sorted((flight / "frames").iterdir())
+    frames[30].write_bytes(b"broken")  # frame 31
+    code = main(["-q", "run", str(flight), "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and err.count("\n") == 0 and frames[30].name in err
+    summary = read_json(tmp_path / "run" / "summary.json")
+    assert summary["status"] == "failed" and summary["frames_done"] == 30
+    assert frames[30].name in summary["error"]
+    # The 30 frames done before the failure are on disk.
+    assert len(read_tum(tmp_path / "run" / "camera.tum")) == 30
+    tracks = np.loadtxt(tmp_path / "run" / "tracks.txt", delimiter=",", usecols=0, ndmin=1)
+    assert tracks.max() <= 30
+
+
+def test_empty_detections_and_missing_telemetry(small_flight, tmp_path, capsys):
+    flight = tmp_path / "flight"
+    shutil.copytree(small_flight, flight)
+    (flight / "detections.txt").write_text("")
+    result = run_flight(flight, tmp_path / "run")
+    assert result.complete and result.tracks == 0
+    (flight / "telemetry.tlog").unlink()
+    code = main(["-q", "run", str(flight), "--out", str(tmp_path / "run2")])
+    err = capsys.readouterr().err
+    assert code == 1 and "telemetry.tlog" in err and "Traceback" not in err
