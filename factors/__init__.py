@@ -16,6 +16,8 @@ module                 factor                                    keys
 ``motion``             ``WnoaMotionFactorPoint3``                Point3 ×4 (p, v, p', v')
 ``point_on_plane``     ``CustomFactor`` (or a linearised         Point3, OrientedPlane3
                        ``LinearContainerFactor``)
+``ground_frame``       ``CustomFactor`` (plane observation),     Pose3, Pose3 (ground frame);
+                       built-ins for objects on the ground       Point3, Pose3, Point3
 =====================  ========================================  ===========================
 
 Pose keys are ``world_T_cam``: rotation optical → ENU world, translation the camera centre [m].
@@ -33,6 +35,11 @@ from .attitude import make_attitude_factor
 from .baro import make_baro_factor, make_bias_prior, make_bias_walk, pressure_kpa_for_height
 from .footpoint import calibration, make_footpoint_factor
 from .gps import make_gps_factor
+from .ground_frame import (
+    make_gauge_prior,
+    make_ground_observation_factor,
+    make_on_ground_factors,
+)
 from .motion import Q_DEFAULTS, make_motion_factor, process_covariance, q_for
 from .plane import make_plane_factor
 from .point_on_plane import make_linear_point_on_plane_factor, make_point_on_plane_factor
@@ -42,6 +49,9 @@ __all__ = [
     "Q_DEFAULTS",
     "calibration",
     "make_attitude_factor",
+    "make_gauge_prior",
+    "make_ground_observation_factor",
+    "make_on_ground_factors",
     "make_baro_factor",
     "make_bias_prior",
     "make_bias_walk",
