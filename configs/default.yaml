@@ -2,16 +2,49 @@
 # A file given to `eyesky run --config FILE` only needs the keys it changes.
 
 tracker:                 # first-version IoU tracker (eyesky/tracking/iou.py)
-  iou_threshold: 0.3     # min IoU between a track's last box and a detection; the paper uses
-                         #   0.3 for fast drone motion
+  iou_threshold: 0.3     # min IoU between a track's predicted box and a detection; the paper
+                         #   uses 0.3 for fast drone motion
   max_age: 15            # frames a track survives without a matching detection
   min_hits: 3            # matched frames before a track is reported
   min_score: 0.1         # detections scoring below this are ignored
 
-localizer:               # Det+Flat_Ground_Asmp (eyesky/frontend/flatground.py)
+localizer:
+  method: flat           # flat: the paper's Det+Flat_Ground_Asmp back-projection
+                         #   (eyesky/frontend/flatground.py); joint: the GTSAM factor graph
+                         #   (eyesky/backend/estimator.py, experimental: see estimator below)
   ground_height: 0.0     # height of the flat ground in the world frame [m] (z = 0 at take-off)
   max_range: 500.0       # footpoints whose ray meets the ground farther than this [m] get no 3D
   min_depression_deg: 1.0  # rays less than this below the horizon get no 3D estimate
+
+estimator:               # the joint estimator (localizer.method: joint)
+  lag_s: 3.0             # sliding window [s]; a frame is written when it leaves the window
+  sigma_baro: 0.4        # barometer height noise [m]
+  sigma_baro_bias: 0.3   # prior on the barometer bias at the start [m]
+  baro_bias_rate: 0.05   # bias random walk [m/sqrt(s)]
+  sigma_tilt_deg: 0.5    # logged roll/pitch + gimbal: camera tilt noise [deg]
+  sigma_yaw_deg: 5.0     # compass heading noise [deg] (weak: compasses lie)
+  gps_sigma_horizontal: 2.5  # GPS noise east/north [m] (Huber-robust)
+  gps_sigma_vertical: 10.0   # GPS noise up [m] (the barometer carries height)
+  telemetry_delta_rot: 0.01    # without VO: frame-to-frame attitude change noise [rad]
+  telemetry_delta_trans: 0.1   # without VO: frame-to-frame GPS/baro change noise [m]; GPS error
+                               #   is slowly varying, so its changes are far better than its values
+  drone_max_speed: 15.0      # without VO and GPS: how fast the drone may move [m/s]
+  drone_max_turn_rate: 1.5   # ... and turn [rad/s]
+  footpoint_sigma_px: 2.0    # box bottom-centre noise [px], at least ...
+  footpoint_sigma_box: 0.03  # ... this fraction of the box height
+  footpoint_robust_k: 2.0    # Huber threshold on footpoints (whitened)
+  on_ground_sigma: 0.1       # how far an object's ground point may be off its ground plane [m]
+  ground_sigma_normal: 0.02  # default plane-observation normal noise [rad]
+  ground_sigma_height: 0.1   # default plane-observation height noise [m]
+  home_ground_sigma_tilt_deg: 1.0  # the take-off ground: level to this [deg] ...
+  home_ground_sigma_height: 0.3    # ... and at the barometer's zero to this [m]
+  birth_velocity_sigma: 5.0  # prior on a new track's speed [m/s] (x5 for vehicles)
+  max_link_gap_s: 2.0        # a track's states further apart than this are not linked
+  vertical_q: 1.0            # vertical white-acceleration PSD floor [m^2/s^3] (the ground holds height)
+  link_gate_m: 2.0           # a detection this far from its track's prediction [m] ...
+  link_gate_range: 0.05      # ... or this fraction of its range starts a new object segment
+  relinearize_threshold: 0.01  # iSAM2 relinearisation threshold
+  covariances: true          # write marginal covariances (sigma_* in objects.csv)
 
 output:
   summary_every: 30      # frames between rewrites of summary.json during a run

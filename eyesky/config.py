@@ -155,11 +155,47 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class LocalizerConfig:
-    """The paper's ``Det+Flat_Ground_Asmp`` back-projection (:mod:`eyesky.frontend.flatground`)."""
+    """How 3D positions are made: ``joint`` (the factor graph, :mod:`eyesky.backend`) or
+    ``flat`` (the paper's ``Det+Flat_Ground_Asmp`` back-projection,
+    :mod:`eyesky.frontend.flatground`, also the joint estimator's initial guess)."""
 
+    method: Literal["joint", "flat"] = "flat"
     ground_height: float = 0.0
     max_range: float = 500.0
     min_depression_deg: float = 1.0
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """The joint estimator (:mod:`eyesky.backend.estimator`): noise models and the window."""
+
+    lag_s: float = 3.0
+    sigma_baro: float = 0.4
+    sigma_baro_bias: float = 0.3
+    baro_bias_rate: float = 0.05
+    sigma_tilt_deg: float = 0.5
+    sigma_yaw_deg: float = 5.0
+    gps_sigma_horizontal: float = 2.5
+    gps_sigma_vertical: float = 10.0
+    telemetry_delta_rot: float = 0.01
+    telemetry_delta_trans: float = 0.1
+    drone_max_speed: float = 15.0
+    drone_max_turn_rate: float = 1.5
+    footpoint_sigma_px: float = 2.0
+    footpoint_sigma_box: float = 0.03
+    footpoint_robust_k: float = 2.0
+    on_ground_sigma: float = 0.1
+    ground_sigma_normal: float = 0.02
+    ground_sigma_height: float = 0.1
+    home_ground_sigma_tilt_deg: float = 1.0
+    home_ground_sigma_height: float = 0.3
+    birth_velocity_sigma: float = 5.0
+    max_link_gap_s: float = 2.0
+    vertical_q: float = 1.0
+    link_gate_m: float = 2.0
+    link_gate_range: float = 0.05
+    relinearize_threshold: float = 0.01
+    covariances: bool = True
 
 
 @dataclass(frozen=True)
@@ -173,6 +209,7 @@ class PipelineConfig:
 
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     localizer: LocalizerConfig = field(default_factory=LocalizerConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
 
 

@@ -20,14 +20,16 @@ from typing import Any
 import numpy as np
 
 from eyesky import __version__
+from eyesky.backend.estimator import Estimator, FrameEstimate, GroundPlane, ObjectState
+from eyesky.backend.measurements import FrameMeasurements, TrackObservation
 from eyesky.config import PipelineConfig, to_dict
 from eyesky.errors import EyeskyError
 from eyesky.frames import enu_to_geodetic
-from eyesky.frontend.flatground import Mount, backproject_flat, camera_state
+from eyesky.frontend.flatground import CameraState, Mount, backproject_flat, camera_state
 from eyesky.io.flight import load_flight
 from eyesky.io.outputs import ObjectEstimate, RunWriter
 from eyesky.io.video import open_frames
-from eyesky.records import Boxes, Telemetry, Trajectory, category_name
+from eyesky.records import CATEGORY_IDS, Boxes, Camera, Telemetry, Trajectory, category_name
 from eyesky.tracking.iou import IouTracker
 
 logger = logging.getLogger(__name__)
@@ -126,6 +128,8 @@ def run_flight(
     load_s = time.perf_counter() - t_start
     track_ids: set[int] = set()
     done = 0
+    estimator = None
+    written = 0
     status = "running"
     error = None
 
@@ -138,7 +142,8 @@ def run_flight(
             "error": error,
             "frames_done": done,
             "frames_total": n,
-            "last_frame": done,
+            "frames_written": written,
+            "last_frame": written,
             "tracks": len(track_ids),
             "detections": len(flight.detections),
             "telemetry": {
@@ -149,7 +154,22 @@ def run_flight(
                 "home": None if home is None else list(home.as_tuple()),
                 "frames_without_telemetry": len(missing),
             },
-            "components": {"tracker": "iou", "localizer": "flat_ground", "camera": "telemetry"},
+            "components": {
+                "tracker": "iou",
+                "localizer": config.localizer.method,
+                "camera": "telemetry" if config.localizer.method == "flat" else "joint",
+            },
+            "estimator": None
+            if estimator is None
+            else {
+                "recoveries": estimator.stats.recoveries,
+                "update_ms_median": float(np.median(estimator.stats.update_s) * 1e3)
+                if estimator.stats.update_s
+                else None,
+                "update_ms_p99": float(np.percentile(estimator.stats.update_s, 99) * 1e3)
+                if estimator.stats.update_s
+                else None,
+            },
             "timings_s": {"load": load_s, **timings, "total": total},
             "fps": {
                 "end_to_end": done / total if total > 0 else None,
@@ -158,21 +178,53 @@ def run_flight(
             "config": to_dict(config),
         }
 
-    with RunWriter(out_dir) as writer:
-        writer.ground(
-            {
-                "model": "flat",
-                "planes": [
-                    {
-                        "t_start": float(video_t[0]) if n else 0.0,
-                        "t_end": float(video_t[-1]) if n else 0.0,
-                        "normal": [0.0, 0.0, 1.0],
-                        "height": config.localizer.ground_height,
-                        "covariance": None,
-                    }
-                ],
-            }
+    joint = config.localizer.method == "joint"
+    estimator = Estimator(flight.camera, config.estimator, keep_history=False) if joint else None
+    written = 0
+
+    def write(fe: FrameEstimate) -> None:
+        nonlocal written
+        objs = fe.objects
+        world = np.array([o.world_p for o in objs]).reshape(-1, 3)
+        boxes = Boxes.from_arrays(
+            frame=np.full(len(objs), fe.frame),
+            ltwh=np.array([o.ltwh for o in objs]).reshape(-1, 4),
+            id=[o.id for o in objs],
+            score=[o.score for o in objs],
+            category=[CATEGORY_IDS.get(o.category, -1) for o in objs],
+            world=world,
         )
+        geo = enu_to_geodetic(world, home.as_tuple()) if home is not None and len(world) else None
+        rows = [
+            ObjectEstimate(
+                frame=fe.frame,
+                time=fe.time,
+                id=o.id,
+                category=o.category,
+                world_p_obj=o.world_p,
+                sigma=np.sqrt(np.diag(o.covariance))
+                if o.covariance is not None
+                else np.full(3, np.nan),
+                range_m=o.range_m,
+                geodetic=None if geo is None else tuple(geo[j]),
+            )
+            for j, o in enumerate(objs)
+            if np.all(np.isfinite(o.world_p))
+        ]
+        cam = None
+        if fe.world_T_cam is not None:
+            q = Trajectory.from_matrices(
+                [fe.time], fe.world_T_cam[None, :3, :3], fe.world_T_cam[None, :3, 3]
+            )
+            cam = (fe.time, fe.world_T_cam[:3, 3], q.world_q_cam[0])
+        writer.frame(boxes, rows, cam, None)
+        if fe.ground:
+            ground_latest[:] = list(fe.ground)
+        written = fe.frame
+
+    ground_latest: list[GroundPlane] = []
+    with RunWriter(out_dir) as writer:
+        writer.ground(_ground_json(config, video_t, ground_latest))
         writer.summary(summary())
         try:
             for k in range(1, n + 1):
@@ -183,58 +235,34 @@ def run_flight(
                 tracks = tracker.update(dets_by_frame.get(k, Boxes.empty()))
                 t2 = time.perf_counter()
                 state = camera_state(tel.attitude[i], tel.baro_alt[i], tel.gps_enu[i, :2], mount)
-                world, rng = backproject_flat(
-                    flight.camera, state, tracks.bottom_centre, config.localizer
-                )
-                tracks = tracks.with_world(world)
-                geo = (
-                    enu_to_geodetic(world, home.as_tuple())
-                    if home is not None and len(world)
-                    else None
-                )
-                objects = [
-                    ObjectEstimate(
-                        frame=k,
-                        time=float(video_t[i]),
-                        id=int(tracks.id[j]),
-                        category=category_name(tracks.category[j]),
-                        world_p_obj=world[j],
-                        sigma=np.full(3, np.nan),
-                        range_m=float(rng[j]),
-                        geodetic=None if geo is None else tuple(geo[j]),
+                m_k = _measurements(k, float(video_t[i]), tel, i, state, tracks, flight.camera)
+                writer.measurements(m_k.to_json())
+                if estimator is None:
+                    world, rng = backproject_flat(
+                        flight.camera, state, tracks.bottom_centre, config.localizer
                     )
-                    for j in range(len(tracks))
-                    if np.all(np.isfinite(world[j]))
-                ]
+                    states = tuple(
+                        ObjectState(
+                            int(tracks.id[j]),
+                            category_name(tracks.category[j]),
+                            world[j],
+                            None,
+                            np.full(3, np.nan),
+                            float(rng[j]),
+                            tracks.ltwh[j],
+                            float(tracks.score[j]),
+                        )
+                        for j in range(len(tracks))
+                    )
+                    pose = np.eye(4) if state.valid else None
+                    if pose is not None:
+                        pose[:3, :3], pose[:3, 3] = state.world_R_cam, state.world_p_cam
+                    finals = [FrameEstimate(k, float(video_t[i]), pose, states)]
+                else:
+                    finals = estimator.add_frame(m_k)
                 t3 = time.perf_counter()
-                cam = None
-                if state.valid:
-                    q = Trajectory.from_matrices(
-                        [video_t[i]], state.world_R_cam[None], state.world_p_cam[None]
-                    )
-                    cam = (float(video_t[i]), state.world_p_cam, q.world_q_cam[0])
-                writer.frame(
-                    tracks,
-                    objects,
-                    cam,
-                    {
-                        "frame": k,
-                        "time": float(video_t[i]),
-                        "log_time": float(log_t[i]),
-                        "attitude": tel.attitude[i].tolist(),
-                        "baro_alt": float(tel.baro_alt[i]),
-                        "gps_enu": tel.gps_enu[i].tolist(),
-                        "tracks": [
-                            [
-                                int(tracks.id[j]),
-                                *map(float, tracks.ltwh[j]),
-                                float(tracks.score[j]),
-                                int(tracks.category[j]),
-                            ]
-                            for j in range(len(tracks))
-                        ],
-                    },
-                )
+                for fe in finals:
+                    write(fe)
                 track_ids.update(int(x) for x in tracks.id)
                 t4 = time.perf_counter()
                 timings["read_frames"] += t1 - t0
@@ -246,6 +274,12 @@ def run_flight(
                     progress(k, n, {"objects": len(tracks)})
                 if k % config.output.summary_every == 0:
                     writer.summary(summary())
+            if estimator is not None:
+                t2 = time.perf_counter()
+                finals = estimator.finish()
+                timings["localization"] += time.perf_counter() - t2
+                for fe in finals:
+                    write(fe)
             status = "complete"
         except EyeskyError as e:
             status, error = "failed", str(e)
@@ -254,8 +288,84 @@ def run_flight(
             status, error = "interrupted", "interrupted by the user"
             raise
         finally:
+            if estimator is not None and status != "complete":
+                try:  # what the window holds is estimated already: keep it
+                    for fe in estimator.finish():
+                        write(fe)
+                except Exception:  # noqa: BLE001 - never lose the error that stopped us
+                    logger.exception("could not flush the estimator window")
+                    writer.ground(_ground_json(config, video_t, ground_latest))
             writer.summary(summary())
     total = time.perf_counter() - t_start
     return RunResult(
         Path(out_dir), done, n, len(track_ids), {"load": load_s, **timings, "total": total}
     )
+
+
+def _measurements(
+    k: int,
+    t: float,
+    tel: _TelemetryAtFrames,
+    i: int,
+    state: CameraState,
+    tracks: Boxes,
+    camera: Camera,
+) -> FrameMeasurements:
+    """One frame's measurements for the estimator (and for ``measurements.jsonl``)."""
+    att_ok = bool(np.all(np.isfinite(tel.attitude[i])))
+    uv = camera.undistort_points(tracks.bottom_centre)
+    return FrameMeasurements(
+        frame=k,
+        time=t,
+        world_R_cam=state.world_R_cam if att_ok else None,
+        baro_alt=float(tel.baro_alt[i]) if np.isfinite(tel.baro_alt[i]) else None,
+        gps_enu=tel.gps_enu[i].copy() if np.all(np.isfinite(tel.gps_enu[i])) else None,
+        tracks=tuple(
+            TrackObservation(
+                int(tracks.id[j]),
+                category_name(tracks.category[j]),
+                uv[j],
+                tracks.ltwh[j].copy(),
+                float(tracks.score[j]),
+            )
+            for j in range(len(tracks))
+        ),
+    )
+
+
+def _ground_json(
+    config: PipelineConfig, video_t: np.ndarray, planes: list[GroundPlane]
+) -> dict[str, Any]:
+    t0 = float(video_t[0]) if len(video_t) else 0.0
+    t1 = float(video_t[-1]) if len(video_t) else 0.0
+    if config.localizer.method == "flat" or not planes:
+        return {
+            "model": "flat",
+            "planes": [
+                {
+                    "region": 0,
+                    "t_start": t0,
+                    "t_end": t1,
+                    "normal": [0.0, 0.0, 1.0],
+                    "height": config.localizer.ground_height,
+                    "point": [0.0, 0.0, config.localizer.ground_height],
+                    "covariance": None,
+                }
+            ],
+        }
+    return {
+        "model": "local_planes",
+        "planes": [
+            {
+                "region": p.region,
+                "t_start": t0,
+                "t_end": t1,
+                "normal": p.world_n.tolist(),
+                "point": p.world_point.tolist(),
+                "height": float(p.world_point[2]),
+                "covariance": None if p.covariance is None else p.covariance.tolist(),
+                "covariance_axes": ["tilt_east_rad", "tilt_north_rad", "height_m"],
+            }
+            for p in planes
+        ],
+    }

@@ -141,7 +141,7 @@ def make_on_ground_factors(
     if not sigma_height > 0:
         raise ValueError(f"sigma_height must be > 0, got {sigma_height}")
     link = gtsam.ReferenceFrameFactorPoint3Pose3(
-        world_point_key, ground_key, ground_point_key, gtsam.noiseModel.Isotropic.Sigma(3, 1e-3)
+        world_point_key, ground_key, ground_point_key, gtsam.noiseModel.Isotropic.Sigma(3, 1e-2)
     )
     R = np.zeros((3, 3))
     R[2, 2] = 1.0 / sigma_height

@@ -39,10 +39,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO
-    logging.basicConfig(level=level, format="eyesky: %(levelname)s: %(message)s")
-    # Libraries we call are chatty at INFO; keep our own messages readable.
-    for noisy in ("matplotlib", "PIL", "numexpr", "evo"):
-        logging.getLogger(noisy).setLevel(logging.WARNING)
+    # Our messages at the chosen level; the libraries we call (TrackEval, evo, matplotlib)
+    # log timings at INFO, which a user does not need: they stay at WARNING.
+    logging.basicConfig(level=logging.WARNING, format="eyesky: %(levelname)s: %(message)s")
+    logging.getLogger("eyesky").setLevel(level)
     try:
         return int(args.func(args) or 0)
     except EyeskyError as e:

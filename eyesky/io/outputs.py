@@ -309,6 +309,12 @@ class RunWriter:
             f.flush()
         self.frames_written += 1
 
+    def measurements(self, record: dict[str, Any]) -> None:
+        """Append one frame's measurement record to ``measurements.jsonl`` and flush."""
+        f = self._files["measurements.jsonl"]
+        f.write(json.dumps(clean_json(record), default=_json_default) + "\n")
+        f.flush()
+
     def ground(self, data: Any) -> None:
         write_json_atomic(self.out / "ground.json", clean_json(data))
 

@@ -1,0 +1,676 @@
+"""The joint estimator: camera poses, ground planes and object tracks in one GTSAM graph.
+
+Every frame adds (see :mod:`eyesky.factors`):
+
+- camera ``X(k)``: attitude prior (logged attitude + mount; weak yaw), barometer height with a
+  random-walk bias ``B(k)``, GPS (robust), and either the VO relative pose from ``X(k-1)`` or,
+  without VO, a weak kinematic prior (bounded speed and turn rate);
+- ground ``G(r)`` (a frame per local ground region): plane observations from the depth
+  frontend; the take-off region is anchored by the barometer's zero (the ground at take-off);
+- each tracked box: a new object state ``P/Q/V(n)``; the footpoint factor (the box's
+  bottom-centre is the projection of the object's ground point — the paper's back-projection,
+  Sec. 3.4, as a factor), the object on its ground frame, and a constant-velocity
+  (white-acceleration) motion factor from the track's previous state.
+
+Online (:class:`Estimator`): gtsam's ``IncrementalFixedLagSmoother`` (iSAM2) over ``lag_s``
+seconds; a frame is final when it is about to leave the window and is returned then, with the
+marginal covariance of each object position.  If the solver throws, the window is re-initialised
+from the last good estimate and the run goes on (logged, counted in ``recoveries``).
+Offline (:func:`batch_estimate`): the same factors over the whole flight, Levenberg–Marquardt.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from eyesky import factors
+from eyesky.backend.keys import B, G, P, Q, V, X
+from eyesky.backend.measurements import FrameMeasurements, GroundObservation, TrackObservation
+from eyesky.config import EstimatorConfig
+from eyesky.records import Array, Camera
+
+logger = logging.getLogger(__name__)
+
+# Birth velocity sigma multipliers by class: vehicles may already be moving fast when first seen.
+_BIRTH_SCALE = {"car": 5.0, "van": 5.0, "truck": 5.0, "bus": 5.0, "motor": 4.0, "bicycle": 2.0}
+
+
+@dataclass(frozen=True)
+class ObjectState:
+    """One object at one frame, as estimated.
+
+    ``world_p``: (3,) ground point [m]; ``covariance``: (3, 3) [m²] or None; ``velocity``: (3,)
+    [m/s]; ``range_m``: camera centre -> object [m]; ``ltwh``/``score``: the tracked box.
+    """
+
+    id: int
+    category: str
+    world_p: Array
+    covariance: Array | None
+    velocity: Array
+    range_m: float
+    ltwh: Array
+    score: float
+
+
+@dataclass(frozen=True)
+class GroundPlane:
+    """A ground region's plane: up-normal ``world_n`` (3,), a point on it ``world_point`` (3,),
+    ``covariance`` (3, 3) of (tilt about east, tilt about north [rad], height [m]) or None."""
+
+    region: int
+    world_n: Array
+    world_point: Array
+    covariance: Array | None
+
+
+@dataclass(frozen=True)
+class FrameEstimate:
+    """The estimate of one frame when it became final."""
+
+    frame: int
+    time: float
+    world_T_cam: Array | None  # (4, 4)
+    objects: tuple[ObjectState, ...]
+    ground: tuple[GroundPlane, ...] = ()
+
+
+@dataclass
+class _TrackState:
+    n: int
+    time: float
+
+
+@dataclass
+class _Stats:
+    update_s: list[float] = field(default_factory=list)
+    recoveries: int = 0
+    missing_covariances: int = 0
+    skipped_observations: int = 0
+
+
+def _pose_matrix(p: gtsam.Pose3) -> Array:
+    return np.asarray(p.matrix(), dtype=float)
+
+
+def _ground_T_world_from(world_n: Array, world_point: Array) -> gtsam.Pose3:
+    """A ground frame with up-axis ``world_n`` through ``world_point``, x towards world east."""
+    z = world_n / np.linalg.norm(world_n)
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    if np.linalg.norm(x) < 1e-6:
+        x = np.array([0.0, 1.0, 0.0]) - z[1] * z
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    world_R_ground = np.stack([x, y, z], axis=1)
+    return gtsam.Pose3(gtsam.Rot3(world_R_ground), world_point).inverse()
+
+
+def ground_plane_of(region: int, ground_T_world: gtsam.Pose3, cov6: Array | None) -> GroundPlane:
+    """The plane of a ground frame (up-axis and origin in the world) and its (3, 3) covariance."""
+    R = ground_T_world.rotation().matrix()
+    n = R[2, :].copy()
+    origin = ground_T_world.inverse().translation()
+    cov = None
+    if cov6 is not None:
+        idx = [0, 1, 5]  # tilt about world x, y; translation along z (right perturbation)
+        cov = cov6[np.ix_(idx, idx)]
+    return GroundPlane(region, n, np.asarray(origin, float), cov)
+
+
+class _Builder:
+    """Turns :class:`FrameMeasurements` into factors and initial values (online and batch)."""
+
+    def __init__(self, camera: Camera, config: EstimatorConfig) -> None:
+        self.camera = camera
+        self.cfg = config
+        self.K = factors.calibration(camera.fx, camera.fy, camera.cx, camera.cy)
+        self.next_state = 0
+        self.tracks: dict[int, _TrackState] = {}
+        self.prev: tuple[int, float] | None = None  # (frame, time) of the last frame added
+        self.regions: set[int] = set()
+        self.state_of: dict[tuple[int, int], int] = {}  # (frame, track id) -> n
+        self.carry: dict[int, object] = {}  # key -> value to re-anchor after a restart
+        self.prev_raw: gtsam.Pose3 | None = None
+        self.prev_had_gps = False
+
+    def build(
+        self, m: FrameMeasurements, est: gtsam.Values, alive: callable
+    ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, dict[int, float]]:
+        cfg = self.cfg
+        graph = gtsam.NonlinearFactorGraph()
+        new = gtsam.Values()
+        stamps: dict[int, float] = {}
+        k, t = m.frame, m.time
+
+        def lookup_pose(key: int) -> gtsam.Pose3 | None:
+            if new.exists(key):
+                return new.atPose3(key)
+            if est.exists(key):
+                return est.atPose3(key)
+            return None
+
+        prev_pose = None
+        dt = None
+        if self.prev is not None and alive(X(self.prev[0])):
+            prev_pose = lookup_pose(X(self.prev[0]))
+            dt = max(t - self.prev[1], 1e-3)
+
+        # --- camera ----------------------------------------------------------------------
+        if m.world_R_cam is not None:
+            R = gtsam.Rot3(m.world_R_cam)
+        elif prev_pose is not None:
+            R = prev_pose.rotation()
+        else:
+            R = gtsam.Rot3(np.diag([1.0, -1.0, -1.0]))  # nadir, no better guess
+        if m.gps_enu is not None:
+            tr = np.array(
+                [m.gps_enu[0], m.gps_enu[1], m.baro_alt if m.baro_alt is not None else m.gps_enu[2]]
+            )
+        elif prev_pose is not None:
+            tr = np.asarray(prev_pose.translation(), float).copy()
+            if m.vo is not None:
+                tr = np.asarray(
+                    prev_pose.compose(gtsam.Pose3(m.vo.prev_T_cur)).translation(), float
+                )
+            if m.baro_alt is not None:
+                tr[2] = m.baro_alt
+        else:
+            tr = np.array([0.0, 0.0, m.baro_alt if m.baro_alt is not None else 0.0])
+        X_raw = gtsam.Pose3(R, tr)  # from this frame's measurements alone
+        X_init = X_raw
+        delta_raw = None  # measured motion since the last frame, where telemetry has it all
+        if self.prev_raw is not None and m.gps_enu is not None and self.prev_had_gps:
+            delta_raw = self.prev_raw.between(X_raw)
+        if prev_pose is not None:
+            # Start from the previous *estimate* moved by the measured motion (VO, else the
+            # change in raw telemetry): raw GPS is metres off the smoothed track, and that
+            # offset would reach every new object state's initial guess.
+            if m.vo is not None:
+                X_init = prev_pose.compose(gtsam.Pose3(m.vo.prev_T_cur))
+            elif self.prev_raw is not None:
+                X_init = prev_pose.compose(self.prev_raw.between(X_raw))
+        self.prev_raw = X_raw
+        self.prev_had_gps = m.gps_enu is not None
+        new.insert(X(k), X_init)
+        stamps[X(k)] = t
+        if X(k) in self.carry:  # re-anchored after a solver failure
+            graph.add(
+                gtsam.PriorFactorPose3(
+                    X(k),
+                    self.carry.pop(X(k)),
+                    gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, 0.02), np.full(3, 0.5)]),
+                )
+            )
+        if m.world_R_cam is not None:
+            graph.add(
+                factors.make_attitude_factor(
+                    X(k),
+                    m.world_R_cam,
+                    math.radians(cfg.sigma_tilt_deg),
+                    math.radians(cfg.sigma_yaw_deg),
+                )
+            )
+        if m.baro_alt is not None:
+            b_prev = None
+            if self.prev is not None and alive(B(self.prev[0])):
+                b_prev = B(self.prev[0])
+            b0 = est.atDouble(b_prev) if b_prev is not None and est.exists(b_prev) else 0.0
+            if b_prev is not None and new.exists(b_prev):
+                b0 = new.atDouble(b_prev)
+            new.insert(B(k), float(b0))
+            stamps[B(k)] = t
+            graph.add(factors.make_baro_factor(X(k), B(k), m.baro_alt, cfg.sigma_baro))
+            if b_prev is not None and dt is not None:
+                graph.add(factors.make_bias_walk(b_prev, B(k), dt, cfg.baro_bias_rate))
+            else:
+                carried = self.carry.pop(B(k), None)
+                graph.add(
+                    factors.make_bias_prior(
+                        B(k), cfg.sigma_baro_bias, float(carried) if carried is not None else 0.0
+                    )
+                )
+        if m.gps_enu is not None:
+            graph.add(
+                factors.make_gps_factor(
+                    X(k),
+                    m.gps_enu,
+                    cfg.gps_sigma_horizontal,
+                    cfg.gps_sigma_vertical,
+                    robust="huber",
+                )
+            )
+        elif prev_pose is None:
+            # No GPS: the world origin is on the ground below the first camera (FORMATS.md).
+            graph.add(
+                gtsam.GPSFactor(
+                    X(k),
+                    np.array([tr[0], tr[1], 0.0]),
+                    gtsam.noiseModel.Diagonal.Sigmas(np.array([0.01, 0.01, 1e4])),
+                )
+            )
+        if prev_pose is not None and dt is not None:
+            if m.vo is not None:
+                graph.add(
+                    factors.make_vo_factor(
+                        X(self.prev[0]), X(k), gtsam.Pose3(m.vo.prev_T_cur), m.vo.covariance
+                    )
+                )
+            elif delta_raw is not None:
+                # No VO: the change in (interpolated) GPS, barometer and attitude since the last
+                # frame, whose errors are strongly correlated in time and so nearly cancel.
+                scale = math.sqrt(max(dt * 30.0, 1e-3))
+                sig = np.r_[
+                    np.full(3, cfg.telemetry_delta_rot * scale),
+                    np.full(3, cfg.telemetry_delta_trans * scale),
+                ]
+                graph.add(
+                    gtsam.BetweenFactorPose3(
+                        X(self.prev[0]), X(k), delta_raw, gtsam.noiseModel.Diagonal.Sigmas(sig)
+                    )
+                )
+            else:  # neither VO nor GPS: only that a drone is not arbitrarily fast
+                sig = np.r_[
+                    np.full(3, cfg.drone_max_turn_rate * dt), np.full(3, cfg.drone_max_speed * dt)
+                ]
+                graph.add(
+                    gtsam.BetweenFactorPose3(
+                        X(self.prev[0]), X(k), gtsam.Pose3(), gtsam.noiseModel.Diagonal.Sigmas(sig)
+                    )
+                )
+        self.prev = (k, t)
+
+        # --- ground ------------------------------------------------------------------------
+        obs_by_region: dict[int, list[GroundObservation]] = {}
+        for g in m.ground:
+            obs_by_region.setdefault(g.region, []).append(g)
+        regions = set(obs_by_region) | {o.region for o in m.tracks}
+        for r in sorted(regions):
+            if not alive(G(r)):
+                self._init_region(r, X_init, obs_by_region.get(r, []), est, graph, new)
+            stamps[G(r)] = t
+            for g in obs_by_region.get(r, []):
+                graph.add(
+                    factors.make_ground_observation_factor(
+                        X(k),
+                        G(r),
+                        g.cam_n,
+                        g.height,
+                        g.covariance,
+                        cfg.ground_sigma_normal,
+                        cfg.ground_sigma_height,
+                    )
+                )
+
+        # --- objects -----------------------------------------------------------------------
+        for o in m.tracks:
+            self._add_object(o, k, t, X_init, est, new, graph, stamps, alive)
+        return graph, new, stamps
+
+    def _init_region(
+        self,
+        r: int,
+        X_init: gtsam.Pose3,
+        obs: list[GroundObservation],
+        est: gtsam.Values,
+        graph: gtsam.NonlinearFactorGraph,
+        new: gtsam.Values,
+    ) -> None:
+        cfg = self.cfg
+        carried = self.carry.pop(G(r), None)
+        if carried is not None:
+            Gr = carried
+            graph.add(
+                factors.make_gauge_prior(G(r), Gr, sigma_tilt=math.radians(2.0), sigma_height=0.3)
+            )
+        elif obs:
+            world_n = X_init.rotation().matrix() @ (obs[0].cam_n / np.linalg.norm(obs[0].cam_n))
+            point = np.asarray(X_init.translation(), float) - obs[0].height * world_n
+            Gr = _ground_T_world_from(world_n, point)
+            graph.add(factors.make_gauge_prior(G(r), Gr))
+            if r == 0:
+                graph.add(
+                    factors.make_gauge_prior(
+                        G(r),
+                        gtsam.Pose3(),
+                        sigma_heading=1e3,
+                        sigma_along=1e3,
+                        sigma_tilt=math.radians(cfg.home_ground_sigma_tilt_deg),
+                        sigma_height=cfg.home_ground_sigma_height,
+                    )
+                )
+        else:
+            base = est.atPose3(G(0)) if est.exists(G(0)) else gtsam.Pose3()
+            Gr = base
+            if r == 0:
+                graph.add(
+                    factors.make_gauge_prior(
+                        G(r),
+                        Gr,
+                        sigma_tilt=math.radians(cfg.home_ground_sigma_tilt_deg),
+                        sigma_height=cfg.home_ground_sigma_height,
+                    )
+                )
+            else:  # a region nobody measured: like the take-off ground, loosely
+                graph.add(
+                    factors.make_gauge_prior(
+                        G(r), Gr, sigma_tilt=math.radians(10.0), sigma_height=2.0
+                    )
+                )
+        new.insert(G(r), Gr)
+        self.regions.add(r)
+
+    def _add_object(
+        self,
+        o: TrackObservation,
+        k: int,
+        t: float,
+        X_init: gtsam.Pose3,
+        est: gtsam.Values,
+        new: gtsam.Values,
+        graph: gtsam.NonlinearFactorGraph,
+        stamps: dict[int, float],
+        alive: callable,
+    ) -> None:
+        cfg = self.cfg
+        Gr = new.atPose3(G(o.region)) if new.exists(G(o.region)) else est.atPose3(G(o.region))
+        prev = self.tracks.get(o.id)
+        linked = prev is not None and t - prev.time <= cfg.max_link_gap_s and alive(P(prev.n))
+        p0 = self._backproject(o.uv, X_init, Gr)
+        if linked and p0 is not None:
+            # Gate: a tracker ID switch (or a detection on something else) must not be welded
+            # to the track by the stiff motion model; it starts a new object segment instead.
+            src = new if new.exists(P(prev.n)) else est
+            pred = np.asarray(src.atPoint3(P(prev.n)), float) + (t - prev.time) * np.asarray(
+                src.atPoint3(V(prev.n)), float
+            )
+            rng = float(np.linalg.norm(p0 - np.asarray(X_init.translation(), float)))
+            if np.linalg.norm((p0 - pred)[:2]) > max(cfg.link_gate_m, cfg.link_gate_range * rng):
+                linked = False
+                self.stats_gated += 1
+                logger.debug(
+                    "gate %s %.2f rng %.1f", o.id, float(np.linalg.norm((p0 - pred)[:2])), rng
+                )
+        if p0 is None:
+            if linked:  # keep the track going from its last estimate
+                src = new if new.exists(P(prev.n)) else est
+                p0 = np.asarray(src.atPoint3(P(prev.n)), float)
+            else:
+                self.stats_skipped += 1
+                return
+        n = self.next_state
+        self.next_state += 1
+        v0 = np.zeros(3)
+        if linked:
+            src = new if new.exists(V(prev.n)) else est
+            v0 = np.asarray(src.atPoint3(V(prev.n)), float)
+        new.insert(P(n), p0)
+        new.insert(Q(n), Gr.transformFrom(p0))
+        new.insert(V(n), v0)
+        for key in (P(n), Q(n), V(n)):
+            stamps[key] = t
+        sigma = max(cfg.footpoint_sigma_px, cfg.footpoint_sigma_box * float(o.ltwh[3]))
+        graph.add(
+            factors.make_footpoint_factor(X(k), P(n), o.uv, self.K, sigma, cfg.footpoint_robust_k)
+        )
+        for f in factors.make_on_ground_factors(P(n), G(o.region), Q(n), cfg.on_ground_sigma):
+            graph.add(f)
+        if linked:
+            qx, qy, qz = factors.q_for(o.category)
+            # The ground holds the object's height; a stiff vertical model only hurts conditioning.
+            q = (qx, qy, max(qz, cfg.vertical_q))
+            graph.add(factors.make_motion_factor(P(prev.n), V(prev.n), P(n), V(n), prev.time, t, q))
+        else:
+            s = cfg.birth_velocity_sigma * _BIRTH_SCALE.get(o.category, 1.0)
+            graph.add(
+                gtsam.PriorFactorPoint3(
+                    V(n), np.zeros(3), gtsam.noiseModel.Diagonal.Sigmas(np.array([s, s, 0.1]))
+                )
+            )
+        self.tracks[o.id] = _TrackState(n, t)
+        self.state_of[(k, o.id)] = n
+
+    stats_skipped = 0
+    stats_gated = 0
+
+    def _backproject(self, uv: Array, X_cam: gtsam.Pose3, Gr: gtsam.Pose3) -> Array | None:
+        d_cam = np.array(
+            [
+                (uv[0] - self.camera.cx) / self.camera.fx,
+                (uv[1] - self.camera.cy) / self.camera.fy,
+                1.0,
+            ]
+        )
+        R = X_cam.rotation().matrix()
+        d = R @ (d_cam / np.linalg.norm(d_cam))
+        c = np.asarray(X_cam.translation(), float)
+        n = Gr.rotation().matrix()[2, :]
+        origin = np.asarray(Gr.inverse().translation(), float)
+        den = float(n @ d)
+        if den > -1e-3:
+            return None
+        s = float(n @ (origin - c)) / den
+        if not 0.0 < s < 2000.0:
+            return None
+        return c + s * d
+
+
+def _object_states(
+    m: FrameMeasurements,
+    builder: _Builder,
+    est: gtsam.Values,
+    world_T_cam: gtsam.Pose3 | None,
+    cov_of,
+) -> tuple[ObjectState, ...]:
+    out = []
+    c = None if world_T_cam is None else np.asarray(world_T_cam.translation(), float)
+    for o in m.tracks:
+        n = builder.state_of.get((m.frame, o.id))
+        if n is None or not est.exists(P(n)):
+            p, v, cov = np.full(3, np.nan), np.full(3, np.nan), None
+        else:
+            p = np.asarray(est.atPoint3(P(n)), float)
+            v = np.asarray(est.atPoint3(V(n)), float)
+            cov = cov_of(P(n))
+        rng = float(np.linalg.norm(p - c)) if c is not None and np.all(np.isfinite(p)) else math.nan
+        out.append(ObjectState(o.id, o.category, p, cov, v, rng, o.ltwh, o.score))
+    return tuple(out)
+
+
+class Estimator:
+    """Online joint estimation over a sliding window (iSAM2 fixed-lag smoother).
+
+    ``est.add_frame(measurements) -> [FrameEstimate ...]`` returns the frames that became final
+    (left the window); :meth:`finish` returns the rest.  ``keep_history=False`` keeps memory
+    constant for long flights (results are only returned, not kept).
+    """
+
+    def __init__(
+        self, camera: Camera, config: EstimatorConfig | None = None, keep_history: bool = True
+    ) -> None:
+        self.cfg = config or EstimatorConfig()
+        self.camera = camera
+        self.keep_history = keep_history
+        self._builder = _Builder(camera, self.cfg)
+        self._smoother = self._new_smoother()
+        self._est = gtsam.Values()
+        self._pending: list[FrameMeasurements] = []
+        self._history: list[FrameEstimate] = []
+        self.stats = _Stats()
+
+    def _new_smoother(self) -> gtsam.IncrementalFixedLagSmoother:
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
+        params.relinearizeSkip = 1
+
+        return gtsam.IncrementalFixedLagSmoother(self.cfg.lag_s, params)
+
+    def _alive(self, key: int) -> bool:
+        return self._est.exists(key)
+
+    def add_frame(self, m: FrameMeasurements) -> list[FrameEstimate]:
+        """Add one frame's measurements; returns the frames finalised by this update."""
+        tic = time.perf_counter()
+        graph, new, stamps = self._builder.build(m, self._est, self._alive)
+        try:
+            self._smoother.update(graph, new, stamps)
+            self._est = self._smoother.calculateEstimate()
+        except RuntimeError as e:
+            logger.warning(
+                "frame %d: the solver failed (%s); re-initialising the window",
+                m.frame,
+                " ".join(str(e).split())[:200],
+            )
+            out = self._emit(lambda f: True)  # the last good estimate of the window is kept
+            self._restart(m)
+            self.stats.update_s.append(time.perf_counter() - tic)
+            return out
+        self._pending.append(m)
+        dt = (
+            1.0 / 30.0
+            if len(self._pending) < 2
+            else max(self._pending[-1].time - self._pending[-2].time, 1e-3)
+        )
+        horizon = m.time - (self.cfg.lag_s - 1.5 * dt)
+        out = self._emit(lambda f: f.time <= horizon)
+        self.stats.update_s.append(time.perf_counter() - tic)
+        return out
+
+    def _restart(self, m: FrameMeasurements) -> None:
+        self.stats.recoveries += 1
+        carry: dict[int, object] = {}
+        if self._est.exists(X(self._builder.prev[0] if self._builder.prev else -1)):
+            pass
+        for r in self._builder.regions:
+            if self._est.exists(G(r)):
+                carry[G(r)] = self._est.atPose3(G(r))
+        builder = _Builder(self.camera, self.cfg)
+        builder.next_state = self._builder.next_state
+        builder.carry = carry
+        self._builder = builder
+        self._smoother = self._new_smoother()
+        self._est = gtsam.Values()
+        self._pending = []
+        graph, new, stamps = self._builder.build(m, self._est, self._alive)
+        try:
+            self._smoother.update(graph, new, stamps)
+            self._est = self._smoother.calculateEstimate()
+            self._pending.append(m)
+        except RuntimeError as e:  # the frame itself is unusable: drop it, start clean next time
+            logger.warning(
+                "frame %d: dropped after a second solver failure (%s)",
+                m.frame,
+                str(e).splitlines()[0],
+            )
+            self._builder = _Builder(self.camera, self.cfg)
+            self._builder.next_state = builder.next_state
+            self._smoother = self._new_smoother()
+            self._est = gtsam.Values()
+
+    def _cov(self, key: int) -> Array | None:
+        if not self.cfg.covariances:
+            return None
+        try:
+            return np.asarray(self._smoother.marginalCovariance(key), float)
+        except (RuntimeError, IndexError):
+            self.stats.missing_covariances += 1
+            return None
+
+    def _emit(self, due) -> list[FrameEstimate]:
+        out = []
+        keep = []
+        for m in self._pending:
+            if not due(m):
+                keep.append(m)
+                continue
+            pose = self._est.atPose3(X(m.frame)) if self._est.exists(X(m.frame)) else None
+            ground = tuple(
+                ground_plane_of(r, self._est.atPose3(G(r)), self._cov(G(r)) if r == 0 else None)
+                for r in sorted(self._builder.regions)
+                if self._est.exists(G(r))
+            )
+            fe = FrameEstimate(
+                m.frame,
+                m.time,
+                None if pose is None else _pose_matrix(pose),
+                _object_states(m, self._builder, self._est, pose, self._cov),
+                ground,
+            )
+            for o in m.tracks:
+                self._builder.state_of.pop((m.frame, o.id), None)
+            out.append(fe)
+        self._pending = keep
+        if self.keep_history:
+            self._history.extend(out)
+        return out
+
+    def finish(self) -> list[FrameEstimate]:
+        """Finalise every frame still in the window."""
+        return self._emit(lambda f: True)
+
+    def camera_trajectory(self) -> list[tuple[float, Array]]:
+        """(time, world_T_cam (4, 4)) of every finalised frame (``keep_history`` only)."""
+        return [(f.time, f.world_T_cam) for f in self._history if f.world_T_cam is not None]
+
+    def smoothed_tracks(self) -> dict[int, list[tuple[int, ObjectState]]]:
+        """Track id -> [(frame, state)] of every finalised frame (``keep_history`` only)."""
+        out: dict[int, list[tuple[int, ObjectState]]] = {}
+        for f in self._history:
+            for o in f.objects:
+                out.setdefault(o.id, []).append((f.frame, o))
+        return out
+
+
+def batch_estimate(
+    camera: Camera,
+    frames: Iterable[FrameMeasurements],
+    config: EstimatorConfig | None = None,
+    max_iterations: int = 100,
+) -> list[FrameEstimate]:
+    """Offline: the same factors over the whole flight at once, Levenberg–Marquardt."""
+    cfg = config or EstimatorConfig()
+    builder = _Builder(camera, cfg)
+    graph = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    frames = list(frames)
+    for m in frames:
+        g, new, _ = builder.build(m, values, values.exists)
+        graph.push_back(g)
+        values.insert(new)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    est = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    marginals = None
+    if cfg.covariances:
+        try:
+            marginals = gtsam.Marginals(graph, est)
+        except RuntimeError as e:
+            logger.warning("batch: no covariances (%s)", str(e).splitlines()[0])
+
+    def cov(key: int) -> Array | None:
+        return None if marginals is None else np.asarray(marginals.marginalCovariance(key), float)
+
+    out = []
+    for m in frames:
+        pose = est.atPose3(X(m.frame)) if est.exists(X(m.frame)) else None
+        ground = tuple(
+            ground_plane_of(r, est.atPose3(G(r)), None)
+            for r in sorted(builder.regions)
+            if est.exists(G(r))
+        )
+        out.append(
+            FrameEstimate(
+                m.frame,
+                m.time,
+                None if pose is None else _pose_matrix(pose),
+                _object_states(m, builder, est, pose, cov),
+                ground,
+            )
+        )
+    return out
