@@ -18,7 +18,7 @@ localizer:
 
 estimator:               # the joint estimator (localizer.method: joint)
   lag_s: 3.0             # sliding window [s]; a frame is written when it leaves the window
-  sigma_baro: 0.4        # barometer height noise [m]
+  sigma_baro: 0.2        # barometer height noise [m]
   sigma_baro_bias: 0.3   # prior on the barometer bias at the start [m]
   baro_bias_rate: 0.05   # bias random walk [m/sqrt(s)]
   sigma_tilt_deg: 0.5    # logged roll/pitch + gimbal: camera tilt noise [deg]
@@ -26,8 +26,9 @@ estimator:               # the joint estimator (localizer.method: joint)
   gps_sigma_horizontal: 2.5  # GPS noise east/north [m] (Huber-robust)
   gps_sigma_vertical: 10.0   # GPS noise up [m] (the barometer carries height)
   telemetry_delta_rot: 0.01    # without VO: frame-to-frame attitude change noise [rad]
-  telemetry_delta_trans: 0.1   # without VO: frame-to-frame GPS/baro change noise [m]; GPS error
+  telemetry_delta_trans: 0.1   # without VO: frame-to-frame GPS change noise [m]; GPS error
                                #   is slowly varying, so its changes are far better than its values
+  telemetry_delta_vertical: 0.3  # ... and of the barometer, whose noise is white [m]
   drone_max_speed: 15.0      # without VO and GPS: how fast the drone may move [m/s]
   drone_max_turn_rate: 1.5   # ... and turn [rad/s]
   footpoint_sigma_px: 2.0    # box bottom-centre noise [px], at least ...

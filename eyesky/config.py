@@ -170,7 +170,7 @@ class EstimatorConfig:
     """The joint estimator (:mod:`eyesky.backend.estimator`): noise models and the window."""
 
     lag_s: float = 3.0
-    sigma_baro: float = 0.4
+    sigma_baro: float = 0.2
     sigma_baro_bias: float = 0.3
     baro_bias_rate: float = 0.05
     sigma_tilt_deg: float = 0.5
@@ -179,6 +179,7 @@ class EstimatorConfig:
     gps_sigma_vertical: float = 10.0
     telemetry_delta_rot: float = 0.01
     telemetry_delta_trans: float = 0.1
+    telemetry_delta_vertical: float = 0.3
     drone_max_speed: float = 15.0
     drone_max_turn_rate: float = 1.5
     footpoint_sigma_px: float = 2.0

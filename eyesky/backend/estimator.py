@@ -265,14 +265,23 @@ class _Builder:
             elif delta_raw is not None:
                 # No VO: the change in (interpolated) GPS, barometer and attitude since the last
                 # frame, whose errors are strongly correlated in time and so nearly cancel.
+                # The barometer's noise is white, so its frame-to-frame change is not better
+                # than its value: vertical gets its own (weak) sigma, about world up.
                 scale = math.sqrt(max(dt * 30.0, 1e-3))
-                sig = np.r_[
-                    np.full(3, cfg.telemetry_delta_rot * scale),
-                    np.full(3, cfg.telemetry_delta_trans * scale),
-                ]
+                cov = np.zeros((6, 6))
+                cov[:3, :3] = np.eye(3) * (cfg.telemetry_delta_rot * scale) ** 2
+                w = np.diag(
+                    [
+                        cfg.telemetry_delta_trans,
+                        cfg.telemetry_delta_trans,
+                        cfg.telemetry_delta_vertical,
+                    ]
+                )
+                Rk = X_raw.rotation().matrix()  # the error's translation is in the camera frame
+                cov[3:, 3:] = Rk.T @ (w * scale) ** 2 @ Rk
                 graph.add(
                     gtsam.BetweenFactorPose3(
-                        X(self.prev[0]), X(k), delta_raw, gtsam.noiseModel.Diagonal.Sigmas(sig)
+                        X(self.prev[0]), X(k), delta_raw, gtsam.noiseModel.Gaussian.Covariance(cov)
                     )
                 )
             else:  # neither VO nor GPS: only that a drone is not arbitrarily fast
@@ -430,7 +439,7 @@ class _Builder:
             s = cfg.birth_velocity_sigma * _BIRTH_SCALE.get(o.category, 1.0)
             graph.add(
                 gtsam.PriorFactorPoint3(
-                    V(n), np.zeros(3), gtsam.noiseModel.Diagonal.Sigmas(np.array([s, s, 0.1]))
+                    V(n), np.zeros(3), gtsam.noiseModel.Diagonal.Sigmas(np.full(3, s))
                 )
             )
         self.tracks[o.id] = _TrackState(n, t)

@@ -52,7 +52,8 @@ def world(
             uvn = uv + rng.normal(0, px_noise, 2) if px_noise else uv
             h = 600.0 / cam_p[2]
             box = np.array([uvn[0] - h / 6, uvn[1] - h, h / 3, h])
-            tracks.append(TrackObservation(j + 1, "pedestrian", uvn, box, 0.9))
+            region = 1 if slope_deg else 0  # region 0 is the (level) take-off ground
+            tracks.append(TrackObservation(j + 1, "pedestrian", uvn, box, 0.9, region))
         truth[k] = (T, pts)
         if gps_noise:
             if k == 1:
@@ -70,7 +71,7 @@ def world(
         if slope_deg:
             cam_n = R.T @ n_w
             height = float(n_w @ c)  # plane through the origin
-            ground = (GroundObservation(0, cam_n, height),)
+            ground = (GroundObservation(1, cam_n, height),)
         meas.append(
             FrameMeasurements(
                 frame=k,

@@ -1,0 +1,127 @@
+"""The joint estimator on a synthetic world whose truth is known exactly."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eyesky.backend.estimator import Estimator, batch_estimate
+from eyesky.backend.measurements import FrameMeasurements
+from eyesky.config import EstimatorConfig
+
+sys.path.insert(0, str(Path(__file__).parent))
+from synthetic import CAMERA, world  # noqa: E402
+
+
+def _errors(out, truth):
+    obj = [np.linalg.norm(o.world_p - truth[f.frame][1][o.id]) for f in out for o in f.objects]
+    cam = [np.linalg.norm(f.world_T_cam[:3, 3] - truth[f.frame][0][:3, 3]) for f in out]
+    return np.array(obj), np.array(cam)
+
+
+def _online(meas, cfg):
+    est = Estimator(CAMERA, cfg)
+    out = []
+    for m in meas:
+        out += est.add_frame(m)
+    return est, out + est.finish()
+
+
+WEAK = dataclasses.replace(EstimatorConfig(), birth_velocity_sigma=50.0)
+
+
+def test_exact_measurements_recover_the_truth(rng):
+    meas, truth = world(rng, frames=60)
+    est, out = _online(meas, WEAK)
+    assert [f.frame for f in out] == list(range(1, 61))  # every frame, once, in order
+    obj, cam = _errors(out, truth)
+    assert obj.max() < 0.01 and cam.max() < 0.01
+    assert est.stats.recoveries == 0
+    # Covariances are there and sane: metres-scale, positive definite.
+    covs = [o.covariance for f in out for o in f.objects]
+    assert all(c is not None and np.all(np.linalg.eigvalsh(c) > 0) for c in covs)
+    b_obj, _ = _errors(batch_estimate(CAMERA, meas, WEAK), truth)
+    assert b_obj.max() < 0.01
+
+
+def test_sloped_ground_is_estimated_from_plane_observations(rng):
+    meas, truth = world(rng, frames=45, slope_deg=8.0)
+    _, out = _online(meas, WEAK)
+    obj, _ = _errors(out, truth)
+    assert obj.max() < 0.05
+    n = out[-1].ground[0].world_n
+    want = np.array([0.0, -np.tan(np.radians(8.0)), 1.0])
+    want /= np.linalg.norm(want)
+    assert np.degrees(np.arccos(np.clip(n @ want, -1, 1))) < 0.2
+
+
+def test_solver_failure_recovers_and_the_run_goes_on(rng):
+    meas, truth = world(rng, frames=40)
+    est = Estimator(CAMERA, WEAK)
+
+    class Flaky:
+        """The real smoother, but its 20th update throws as gtsam does on a bad system."""
+
+        def __init__(self, inner):
+            self.inner, self.calls = inner, 0
+
+        def update(self, *a):
+            self.calls += 1
+            if self.calls == 20:
+                raise RuntimeError("Indeterminate linear system detected (injected)")
+            return self.inner.update(*a)
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+    est._smoother = Flaky(est._smoother)
+    out = []
+    for m in meas:
+        out += est.add_frame(m)
+    out += est.finish()
+    assert est.stats.recoveries == 1
+    assert sorted(f.frame for f in out) == list(range(1, 41))
+    obj, _ = _errors(
+        [f for f in out if np.all([np.isfinite(o.world_p).all() for o in f.objects])], truth
+    )
+    assert obj.max() < 0.05
+
+
+def test_measurements_json_round_trip(rng):
+    meas, _ = world(rng, frames=3, slope_deg=5.0)
+    for m in meas:
+        back = FrameMeasurements.from_json(json.loads(json.dumps(m.to_json())))
+        assert back.frame == m.frame and len(back.tracks) == len(m.tracks)
+        np.testing.assert_allclose(back.world_R_cam, m.world_R_cam)
+        np.testing.assert_allclose(back.tracks[0].uv, m.tracks[0].uv)
+        np.testing.assert_allclose(back.ground[0].cam_n, m.ground[0].cam_n)
+
+
+def test_missing_telemetry_degrades_not_crashes(rng):
+    meas, truth = world(rng, frames=30)
+    holes = [
+        dataclasses.replace(m, gps_enu=None, baro_alt=None if m.frame % 7 == 0 else m.baro_alt)
+        if 10 <= m.frame <= 20
+        else m
+        for m in meas
+    ]
+    est, out = _online(holes, WEAK)
+    assert len(out) == 30 and est.stats.recoveries == 0
+    obj, _ = _errors(out, truth)
+    assert obj.mean() < 0.5
+
+
+@pytest.mark.parametrize("lag", [0.5, 2.0])
+def test_window_length_bounds_latency(rng, lag):
+    meas, _ = world(rng, frames=90)
+    est = Estimator(CAMERA, dataclasses.replace(WEAK, lag_s=lag))
+    first_out = None
+    for m in meas:
+        if est.add_frame(m) and first_out is None:
+            first_out = m.time
+    assert first_out is not None and lag - 0.1 <= first_out <= lag + 0.1
