@@ -176,7 +176,7 @@ class EstimatorConfig:
     sigma_tilt_deg: float = 0.5
     sigma_yaw_deg: float = 5.0
     gps_sigma_horizontal: float = 2.5
-    gps_sigma_vertical: float = 10.0
+    gps_sigma_vertical: float = 5.0
     telemetry_delta_rot: float = 0.01
     telemetry_delta_trans: float = 0.1
     telemetry_delta_vertical: float = 0.3
@@ -188,6 +188,8 @@ class EstimatorConfig:
     on_ground_sigma: float = 0.1
     ground_sigma_normal: float = 0.02
     ground_sigma_height: float = 0.1
+    gauge_sigma_heading: float = 0.01
+    gauge_sigma_along: float = 0.1
     home_ground_sigma_tilt_deg: float = 1.0
     home_ground_sigma_height: float = 0.3
     birth_velocity_sigma: float = 5.0
@@ -196,6 +198,9 @@ class EstimatorConfig:
     link_gate_m: float = 2.0
     link_gate_range: float = 0.05
     relinearize_threshold: float = 0.01
+    relinearize_threshold_ground: float = 0.05
+    relinearize_skip: int = 1
+    factorization: Literal["QR", "CHOLESKY"] = "CHOLESKY"
     covariances: bool = True
 
 

@@ -1,36 +1,34 @@
 """The ground as a frame: plane observations from a camera, and objects standing on it.
 
-Variable ``ground_T_world`` (``gtsam.Pose3``): a frame whose x-y plane is a local piece of the
+Variable ``world_T_ground`` (``gtsam.Pose3``): a frame whose x-y plane is a local piece of the
 ground and whose z axis is its up-normal.  Its in-plane position and heading are a gauge (no
-measurement sees them): fix them with :func:`make_gauge_prior`.
+measurement sees them), fixed by :func:`make_gauge_prior`.
 
 Why a frame and not an ``OrientedPlane3``: objects must lie on the ground, and the point-on-plane
 residual ``n·p + d`` has no gtsam built-in (a Python ``CustomFactor`` per object state costs
-~18× a built-in and grows with the graph).  With a frame, "object on the ground" is two
-built-ins per object state — :func:`make_on_ground_factors`:
+~18× a built-in and, inside gtsam's optimisers, grows with the graph).  With a frame, every
+factor here is a C++ built-in:
 
-- ``ReferenceFrameFactorPoint3Pose3(world_p_obj, ground_T_world, ground_p_obj)``:
-  ``ground_p_obj = ground_T_world · world_p_obj`` (a change of variables, 3 rows);
-- a rank-1 ``PriorFactorPoint3`` on ``ground_p_obj``: its z (height above the plane) is 0 ± σ.
+- **Object on the ground** (:func:`make_on_ground_factors`), two per object state:
+  ``ReferenceFrameFactorPoint3Pose3(ground_p_obj, world_T_ground, world_p_obj)`` —
+  ``world_p_obj = world_T_ground · ground_p_obj``, a change of variables — and a rank-1
+  ``PriorFactorPoint3`` holding ``ground_p_obj.z`` (height above the plane) at 0 ± σ.
+- **Plane observation** (:func:`make_ground_observation_factor`): the depth frontend measures,
+  in the camera frame, the ground's up-normal ``cam_n`` and the camera's height above the
+  plane ``h``.  That fixes three of the six numbers of ``cam_T_ground`` (tilt and height); the
+  other three (heading, position along the plane) are the gauge.  The measurement becomes a
+  full pose ``Z`` whose three unmeasured numbers are taken from the current estimate
+  (:func:`plane_measurement`), and the factor is a ``BetweenFactorPose3(world_T_cam,
+  world_T_ground, Z)`` with a rank-3 noise model that weighs only the measured three::
 
-Only the plane *observations* (one or a few per keyframe) need a custom factor, :func:`residual`:
+      e = Log(Z⁻¹ · world_T_cam⁻¹ · world_T_ground)        (6,) in the ground frame, [ω; ν]
+      W = diag(1/σ_n, 1/σ_n, 0, 0, 0, 1/σ_h)                  tilt about ground x, y; height
 
-Measurement (from the depth frontend, in the camera frame): the ground's up-normal ``cam_n``
-(unit (3,)) and the camera's height above the plane along it, ``h`` [m].  With
-``ground_T_cam = ground_T_world · world_T_cam`` (rotation ``R_C``, translation ``t_C``)::
-
-    n̂ = R_Cᵀ e_z          (the ground normal seen from the camera)
-    ĥ = e_zᵀ t_C          (camera height above the plane)
-    r = [Bᵀ n̂ ;  ĥ − h]   (3,): B (3, 2) an orthonormal basis of the tangent plane at cam_n,
-                            fixed at construction (no basis switching); [rad, rad, m]
-
-Jacobians with gtsam's right perturbation ``C·Exp([ω; ν])``: ``∂n̂/∂ω = [n̂]×``, ``∂ĥ/∂ν = n̂ᵀ``
-(``e_zᵀ R_C``), zero elsewhere; ``C = G·X`` gives ``∂C/∂G = Ad(X⁻¹)``, ``∂C/∂X = I``.
+  ``e`` is zero at the truth for any values of the unmeasured three, and to first order the
+  weighted rows are the normal's tangent error [rad] and the height error [m].
 """
 
 from __future__ import annotations
-
-from functools import partial
 
 import gtsam
 import numpy as np
@@ -42,60 +40,55 @@ __all__ = [
     "make_gauge_prior",
     "make_ground_observation_factor",
     "make_on_ground_factors",
+    "plane_measurement",
     "residual",
-    "tangent_basis",
 ]
 
 
-def _skew(v: Array) -> Array:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+def _rotation_between(a: Array, b: Array) -> Array:
+    """The smallest rotation taking unit vector ``a`` to unit vector ``b`` (3, 3)."""
+    v = np.cross(a, b)
+    s, c = float(np.linalg.norm(v)), float(a @ b)
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return np.asarray(gtsam.Rot3.AxisAngle(axis / np.linalg.norm(axis), np.pi).matrix())
+    return np.asarray(gtsam.Rot3.AxisAngle(v / s, float(np.arctan2(s, c))).matrix())
 
 
-def tangent_basis(n: ArrayLike) -> Array:
-    """(3, 2) orthonormal basis of the plane perpendicular to the unit vector ``n``."""
-    n = np.asarray(n, dtype=float)
+def plane_measurement(
+    cam_n: ArrayLike, height: float, cam_T_ground_guess: gtsam.Pose3
+) -> gtsam.Pose3:
+    """``cam_T_ground`` with up-normal ``cam_n`` (optical frame) and camera height ``height``
+    [m], and heading / in-plane position as close as possible to ``cam_T_ground_guess``."""
+    n = np.asarray(cam_n, dtype=float)
     n = n / np.linalg.norm(n)
-    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    b1 = np.cross(n, a)
-    b1 /= np.linalg.norm(b1)
-    b2 = np.cross(n, b1)
-    return np.stack([b1, b2], axis=1)
+    R0 = cam_T_ground_guess.rotation().matrix()
+    R = _rotation_between(R0[:, 2], n) @ R0
+    o = np.asarray(cam_T_ground_guess.translation(), dtype=float)
+    o = o + (-height - n @ o) * n  # the camera (origin) is `height` above the plane: n·o = −h
+    return gtsam.Pose3(gtsam.Rot3(R), o)
 
 
 def residual(
     world_T_cam: gtsam.Pose3,
-    ground_T_world: gtsam.Pose3,
-    cam_n: ArrayLike,
-    height: float,
-    basis: Array | None = None,
+    world_T_ground: gtsam.Pose3,
+    cam_T_ground_meas: gtsam.Pose3,
     compute_jacobians: bool = True,
 ) -> tuple[Array, tuple[Array, Array] | None]:
-    """Plane-observation residual (3,) and ``(res_D_world_T_cam, res_D_ground_T_world)`` (3, 6)."""
-    B = tangent_basis(cam_n) if basis is None else basis
-    C = ground_T_world.compose(world_T_cam)
-    R_C = C.rotation().matrix()
-    n_hat = R_C[2, :].copy()  # R_Cᵀ e_z
-    h_hat = float(C.translation()[2])
-    r = np.r_[B.T @ n_hat, h_hat - height]
+    """``e = Log(Z⁻¹ · X⁻¹ · W)`` (6,) and ``(res_D_world_T_cam, res_D_world_T_ground)`` (6, 6).
+
+    With ``B = X⁻¹W``: ``∂B/∂X = −Ad(B⁻¹)``, ``∂B/∂W = I``, and ``∂e/∂B = J_r⁻¹(e)``.
+    """
+    B = world_T_cam.between(world_T_ground)
+    e = np.asarray(gtsam.Pose3.Logmap(cam_T_ground_meas.between(B)), dtype=float)
     if not compute_jacobians:
-        return r, None
-    res_D_C = np.zeros((3, 6))
-    res_D_C[:2, :3] = B.T @ _skew(n_hat)
-    res_D_C[2, 3:] = n_hat
-    res_D_X = res_D_C
-    res_D_G = res_D_C @ world_T_cam.inverse().AdjointMap()
-    return r, (res_D_X, res_D_G)
-
-
-def _error(
-    cam_n: Array, height: float, basis: Array, this: gtsam.CustomFactor, v: gtsam.Values, H: list
-) -> Array:
-    X = v.atPose3(this.keys()[0])
-    G = v.atPose3(this.keys()[1])
-    r, jac = residual(X, G, cam_n, height, basis, compute_jacobians=H is not None)
-    if H is not None and jac is not None:
-        H[0], H[1] = jac
-    return r
+        return e, None
+    Jinv = np.asarray(gtsam.Pose3.LogmapDerivative(e), dtype=float)
+    res_D_W = Jinv
+    res_D_X = -Jinv @ B.inverse().AdjointMap()
+    return e, (res_D_X, res_D_W)
 
 
 def make_ground_observation_factor(
@@ -103,30 +96,25 @@ def make_ground_observation_factor(
     ground_key: int,
     cam_n: ArrayLike,
     height: float,
-    covariance: ArrayLike | None = None,
+    cam_T_ground_guess: gtsam.Pose3,
     sigma_normal: float = 0.02,
     sigma_height: float = 0.1,
-) -> gtsam.CustomFactor:
-    """Custom factor: the camera ``pose_key`` sees ground frame ``ground_key`` as (cam_n, h).
+) -> gtsam.BetweenFactorPose3:
+    """Built-in ``BetweenFactorPose3``: camera ``pose_key`` sees ground ``ground_key`` as
+    (``cam_n``, ``height``) ± (``sigma_normal`` [rad], ``sigma_height`` [m]).
 
-    ``covariance``: (3, 3) of (normal tangent 1, tangent 2 [rad], height [m]) in the basis of
-    :func:`tangent_basis` (cam_n); else isotropic ``sigma_normal`` [rad] and ``sigma_height`` [m].
+    ``cam_T_ground_guess``: the current estimate of ``world_T_cam⁻¹ · world_T_ground`` (it
+    supplies the three unmeasured numbers; their residual carries no weight).
     """
     n = np.asarray(cam_n, dtype=float)
     if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) < 1e-9:
         raise ValueError(f"cam_n must be a finite non-zero 3-vector, got {cam_n!r}")
-    n = n / np.linalg.norm(n)
-    if covariance is not None:
-        noise = gtsam.noiseModel.Gaussian.Covariance(np.asarray(covariance, dtype=float))
-    else:
-        if not (sigma_normal > 0 and sigma_height > 0):
-            raise ValueError("ground observation sigmas must be > 0")
-        noise = gtsam.noiseModel.Diagonal.Sigmas(
-            np.array([sigma_normal, sigma_normal, sigma_height])
-        )
-    basis = tangent_basis(n)
-    return gtsam.CustomFactor(
-        noise, [pose_key, ground_key], partial(_error, n, float(height), basis)
+    if not (sigma_normal > 0 and sigma_height > 0 and np.isfinite(height)):
+        raise ValueError("ground observation sigmas must be > 0 and the height finite")
+    Z = plane_measurement(n, float(height), cam_T_ground_guess)
+    W = np.diag([1.0 / sigma_normal, 1.0 / sigma_normal, 0.0, 0.0, 0.0, 1.0 / sigma_height])
+    return gtsam.BetweenFactorPose3(
+        pose_key, ground_key, Z, gtsam.noiseModel.Gaussian.SqrtInformation(W)
     )
 
 
@@ -135,13 +123,13 @@ def make_on_ground_factors(
 ) -> tuple[gtsam.ReferenceFrameFactorPoint3Pose3, gtsam.PriorFactorPoint3]:
     """Two built-ins putting ``world_p_obj`` on the ground frame's x-y plane (± sigma_height [m]).
 
-    The ground-frame point ``ground_point_key`` is an extra Point3 variable; initialise it as
-    ``ground_T_world.transformFrom(world_p_obj)``.
+    ``ground_point_key`` is an extra Point3 variable, the object in the ground frame;
+    initialise it as ``world_T_ground.transformTo(world_p_obj)``.
     """
     if not sigma_height > 0:
         raise ValueError(f"sigma_height must be > 0, got {sigma_height}")
     link = gtsam.ReferenceFrameFactorPoint3Pose3(
-        world_point_key, ground_key, ground_point_key, gtsam.noiseModel.Isotropic.Sigma(3, 1e-2)
+        ground_point_key, ground_key, world_point_key, gtsam.noiseModel.Isotropic.Sigma(3, 1e-2)
     )
     R = np.zeros((3, 3))
     R[2, 2] = 1.0 / sigma_height
@@ -153,18 +141,16 @@ def make_on_ground_factors(
 
 def make_gauge_prior(
     ground_key: int,
-    ground_T_world: gtsam.Pose3,
+    world_T_ground: gtsam.Pose3,
     sigma_heading: float = 1.0,
     sigma_along: float = 10.0,
     sigma_tilt: float | None = None,
     sigma_height: float | None = None,
 ) -> gtsam.PriorFactorPose3:
-    """Prior on the unobservable in-plane DOF of a ground frame (heading about world up [rad],
-    position along the ground [m]); optionally also on its tilt [rad] and height [m] (the
-    take-off ground: the barometer's zero is the ground there).
-
-    Tangent order of the right perturbation of ``ground_T_world``: [ω (world axes); ν (world)].
-    """
+    """Prior on a ground frame's unobservable in-plane numbers — heading about its normal
+    [rad] and position along the plane [m] — and optionally on its tilt [rad] and height [m]
+    (the take-off ground: level, at the barometer's zero).  All in the ground frame's own
+    tangent (gtsam's right perturbation, [ω; ν])."""
     d = np.zeros(6)
     d[2] = 1.0 / sigma_heading
     d[3] = d[4] = 1.0 / sigma_along
@@ -173,5 +159,5 @@ def make_gauge_prior(
     if sigma_height is not None:
         d[5] = 1.0 / sigma_height
     return gtsam.PriorFactorPose3(
-        ground_key, ground_T_world, gtsam.noiseModel.Gaussian.SqrtInformation(np.diag(d))
+        ground_key, world_T_ground, gtsam.noiseModel.Gaussian.SqrtInformation(np.diag(d))
     )

@@ -100,7 +100,7 @@ def _pose_matrix(p: gtsam.Pose3) -> Array:
     return np.asarray(p.matrix(), dtype=float)
 
 
-def _ground_T_world_from(world_n: Array, world_point: Array) -> gtsam.Pose3:
+def _world_T_ground_from(world_n: Array, world_point: Array) -> gtsam.Pose3:
     """A ground frame with up-axis ``world_n`` through ``world_point``, x towards world east."""
     z = world_n / np.linalg.norm(world_n)
     x = np.array([1.0, 0.0, 0.0]) - z[0] * z
@@ -109,17 +109,17 @@ def _ground_T_world_from(world_n: Array, world_point: Array) -> gtsam.Pose3:
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     world_R_ground = np.stack([x, y, z], axis=1)
-    return gtsam.Pose3(gtsam.Rot3(world_R_ground), world_point).inverse()
+    return gtsam.Pose3(gtsam.Rot3(world_R_ground), world_point)
 
 
-def ground_plane_of(region: int, ground_T_world: gtsam.Pose3, cov6: Array | None) -> GroundPlane:
-    """The plane of a ground frame (up-axis and origin in the world) and its (3, 3) covariance."""
-    R = ground_T_world.rotation().matrix()
-    n = R[2, :].copy()
-    origin = ground_T_world.inverse().translation()
+def ground_plane_of(region: int, world_T_ground: gtsam.Pose3, cov6: Array | None) -> GroundPlane:
+    """The plane of a ground frame (up-axis and origin in the world) and its (3, 3) covariance
+    of (tilt about the frame's x, y [rad], height along its normal [m])."""
+    n = world_T_ground.rotation().matrix()[:, 2].copy()
+    origin = world_T_ground.translation()
     cov = None
     if cov6 is not None:
-        idx = [0, 1, 5]  # tilt about world x, y; translation along z (right perturbation)
+        idx = [0, 1, 5]  # right perturbation in the ground frame: tilt x, y; along z
         cov = cov6[np.ix_(idx, idx)]
     return GroundPlane(region, n, np.asarray(origin, float), cov)
 
@@ -252,7 +252,7 @@ class _Builder:
                 gtsam.GPSFactor(
                     X(k),
                     np.array([tr[0], tr[1], 0.0]),
-                    gtsam.noiseModel.Diagonal.Sigmas(np.array([0.01, 0.01, 1e4])),
+                    gtsam.noiseModel.Gaussian.SqrtInformation(np.diag([100.0, 100.0, 0.0])),
                 )
             )
         if prev_pose is not None and dt is not None:
@@ -304,18 +304,19 @@ class _Builder:
             if not alive(G(r)):
                 self._init_region(r, X_init, obs_by_region.get(r, []), est, graph, new)
             stamps[G(r)] = t
-            for g in obs_by_region.get(r, []):
-                graph.add(
-                    factors.make_ground_observation_factor(
-                        X(k),
-                        G(r),
-                        g.cam_n,
-                        g.height,
-                        g.covariance,
-                        cfg.ground_sigma_normal,
-                        cfg.ground_sigma_height,
+            if obs_by_region.get(r):
+                Wr = new.atPose3(G(r)) if new.exists(G(r)) else est.atPose3(G(r))
+                guess = X_init.between(Wr)
+                for g in obs_by_region[r]:
+                    sn, sh = cfg.ground_sigma_normal, cfg.ground_sigma_height
+                    if g.covariance is not None:
+                        sn = float(np.sqrt(max(g.covariance[0, 0], g.covariance[1, 1])))
+                        sh = float(np.sqrt(g.covariance[2, 2]))
+                    graph.add(
+                        factors.make_ground_observation_factor(
+                            X(k), G(r), g.cam_n, g.height, guess, sn, sh
+                        )
                     )
-                )
 
         # --- objects -----------------------------------------------------------------------
         for o in m.tracks:
@@ -336,13 +337,24 @@ class _Builder:
         if carried is not None:
             Gr = carried
             graph.add(
-                factors.make_gauge_prior(G(r), Gr, sigma_tilt=math.radians(2.0), sigma_height=0.3)
+                factors.make_gauge_prior(
+                    G(r),
+                    Gr,
+                    cfg.gauge_sigma_heading,
+                    cfg.gauge_sigma_along,
+                    sigma_tilt=math.radians(2.0),
+                    sigma_height=0.3,
+                )
             )
         elif obs:
             world_n = X_init.rotation().matrix() @ (obs[0].cam_n / np.linalg.norm(obs[0].cam_n))
             point = np.asarray(X_init.translation(), float) - obs[0].height * world_n
-            Gr = _ground_T_world_from(world_n, point)
-            graph.add(factors.make_gauge_prior(G(r), Gr))
+            Gr = _world_T_ground_from(world_n, point)
+            # The gauge (heading, position along the plane) is arbitrary: pin it firmly, which
+            # keeps the system well conditioned and changes no observable quantity.
+            graph.add(
+                factors.make_gauge_prior(G(r), Gr, cfg.gauge_sigma_heading, cfg.gauge_sigma_along)
+            )
             if r == 0:
                 graph.add(
                     factors.make_gauge_prior(
@@ -362,6 +374,8 @@ class _Builder:
                     factors.make_gauge_prior(
                         G(r),
                         Gr,
+                        cfg.gauge_sigma_heading,
+                        cfg.gauge_sigma_along,
                         sigma_tilt=math.radians(cfg.home_ground_sigma_tilt_deg),
                         sigma_height=cfg.home_ground_sigma_height,
                     )
@@ -369,7 +383,12 @@ class _Builder:
             else:  # a region nobody measured: like the take-off ground, loosely
                 graph.add(
                     factors.make_gauge_prior(
-                        G(r), Gr, sigma_tilt=math.radians(10.0), sigma_height=2.0
+                        G(r),
+                        Gr,
+                        cfg.gauge_sigma_heading,
+                        cfg.gauge_sigma_along,
+                        sigma_tilt=math.radians(10.0),
+                        sigma_height=2.0,
                     )
                 )
         new.insert(G(r), Gr)
@@ -420,7 +439,7 @@ class _Builder:
             src = new if new.exists(V(prev.n)) else est
             v0 = np.asarray(src.atPoint3(V(prev.n)), float)
         new.insert(P(n), p0)
-        new.insert(Q(n), Gr.transformFrom(p0))
+        new.insert(Q(n), Gr.transformTo(p0))
         new.insert(V(n), v0)
         for key in (P(n), Q(n), V(n)):
             stamps[key] = t
@@ -449,18 +468,13 @@ class _Builder:
     stats_gated = 0
 
     def _backproject(self, uv: Array, X_cam: gtsam.Pose3, Gr: gtsam.Pose3) -> Array | None:
-        d_cam = np.array(
-            [
-                (uv[0] - self.camera.cx) / self.camera.fx,
-                (uv[1] - self.camera.cy) / self.camera.fy,
-                1.0,
-            ]
-        )
-        R = X_cam.rotation().matrix()
-        d = R @ (d_cam / np.linalg.norm(d_cam))
+        """The footpoint's ray from ``X_cam`` meets the ground frame ``Gr`` (world_T_ground)."""
+        cam = self.camera  # uv is undistorted already: the plain pinhole ray
+        ray = np.array([(uv[0] - cam.cx) / cam.fx, (uv[1] - cam.cy) / cam.fy, 1.0])
+        d = X_cam.rotation().matrix() @ (ray / np.linalg.norm(ray))
         c = np.asarray(X_cam.translation(), float)
-        n = Gr.rotation().matrix()[2, :]
-        origin = np.asarray(Gr.inverse().translation(), float)
+        n = Gr.rotation().matrix()[:, 2]
+        origin = np.asarray(Gr.translation(), float)
         den = float(n @ d)
         if den > -1e-3:
             return None
@@ -515,8 +529,23 @@ class Estimator:
 
     def _new_smoother(self) -> gtsam.IncrementalFixedLagSmoother:
         params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
-        params.relinearizeSkip = 1
+        t, tg = self.cfg.relinearize_threshold, self.cfg.relinearize_threshold_ground
+        # Per variable kind: a ground frame touches every object on it, so relinearising it
+        # re-eliminates most of the tree; it moves little once seen, so it gets a coarser one.
+        thresholds = gtsam.ISAM2ThresholdMap()
+        for kind, dim, value in (
+            ("x", 6, t),
+            ("g", 6, tg),
+            ("p", 3, t),
+            ("q", 3, t),
+            ("v", 3, t),
+            ("b", 1, t),
+        ):
+            thresholds.insert((kind, np.full(dim, value)))
+        params.setRelinearizeThreshold(thresholds)
+        params.relinearizeSkip = self.cfg.relinearize_skip
+        # QR: VO (sub-mm) next to weak gauge priors (metres) is beyond Cholesky's precision.
+        params.setFactorization(self.cfg.factorization)
 
         return gtsam.IncrementalFixedLagSmoother(self.cfg.lag_s, params)
 

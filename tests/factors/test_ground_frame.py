@@ -8,101 +8,109 @@ from eyesky.factors import ground_frame
 from eyesky.factors._testing import assert_jacobians, random_pose, random_unit
 
 
-def _observe(X: gtsam.Pose3, G: gtsam.Pose3) -> tuple[np.ndarray, float]:
-    C = G.compose(X)
-    return C.rotation().matrix()[2, :], float(C.translation()[2])
+def _observe(X: gtsam.Pose3, W: gtsam.Pose3) -> tuple[np.ndarray, float]:
+    """What a depth frontend measures: the ground normal in the camera frame, camera height."""
+    C = X.between(W)  # cam_T_ground
+    n = C.rotation().matrix()[:, 2]
+    return n, float(-(n @ C.translation()))
 
 
-def test_zero_at_truth_and_jacobians(rng):
-    for _ in range(15):
-        X, G = random_pose(rng), random_pose(rng)
-        n, h = _observe(X, G)
-        r, _ = ground_frame.residual(X, G, n, h)
-        np.testing.assert_allclose(r, 0.0, atol=1e-9)
-        # Off the truth as well.
-        assert_jacobians(ground_frame.residual, [X, G], [n + rng.normal(0, 0.05, 3), h + 0.3])
+def test_plane_measurement_reproduces_the_plane(rng):
+    for _ in range(10):
+        X, W = random_pose(rng), random_pose(rng)
+        n, h = _observe(X, W)
+        guess = X.between(W).compose(gtsam.Pose3(gtsam.Rot3.Rz(0.7), np.array([3.0, -2.0, 0.0])))
+        Z = ground_frame.plane_measurement(n, h, guess)
+        np.testing.assert_allclose(Z.rotation().matrix()[:, 2], n, atol=1e-12)
+        assert float(-(n @ Z.translation())) == pytest.approx(h)
 
 
-def test_nadir_camera_over_level_ground(rng):
+def test_zero_at_truth_whatever_the_gauge_and_jacobians(rng):
+    for _ in range(12):
+        X, W = random_pose(rng), random_pose(rng)
+        n, h = _observe(X, W)
+        # Any heading / in-plane position in the guess: the weighted rows stay zero.
+        guess = X.between(W).compose(
+            gtsam.Pose3(gtsam.Rot3.Rz(rng.uniform(-3, 3)), np.r_[rng.normal(0, 5, 2), 0.0])
+        )
+        f = ground_frame.make_ground_observation_factor(1, 2, n, h, guess, 0.01, 0.05)
+        v = gtsam.Values()
+        v.insert(1, X)
+        v.insert(2, W)
+        assert f.error(v) < 1e-16
+        Z = ground_frame.plane_measurement(n + 0.02 * random_unit(rng), h + 0.3, X.between(W))
+        assert_jacobians(ground_frame.residual, [X, W], [Z])
+
+
+def test_residual_is_the_builtin_and_weighs_tilt_and_height(rng):
+    X, W = random_pose(rng), random_pose(rng)
+    n, h = _observe(X, W)
+    f = ground_frame.make_ground_observation_factor(1, 2, n, h + 0.2, X.between(W), 0.5, 2.0)
+    v = gtsam.Values()
+    v.insert(1, X)
+    v.insert(2, W)
+    Z = ground_frame.plane_measurement(n, h + 0.2, X.between(W))
+    e, (JX, JW) = ground_frame.residual(X, W, Z)
+    np.testing.assert_allclose(f.unwhitenedError(v), e, atol=1e-9)
+    assert e[5] == pytest.approx(0.2, abs=1e-9)  # camera 0.2 m too low above the plane
+    assert f.error(v) == pytest.approx(0.5 * (0.2 / 2.0) ** 2)
+    A, _ = f.linearize(v).jacobian()
+    Wm = np.diag([2.0, 2.0, 0, 0, 0, 0.5])
+    np.testing.assert_allclose(A, Wm @ np.hstack([JX, JW]), atol=1e-9)
+
+
+def test_nadir_camera_over_level_ground():
     from eyesky.frames import world_R_cam
 
     X = gtsam.Pose3(
         gtsam.Rot3(world_R_cam(0, 0, 0.3, 0, -np.pi / 2, 0)), np.array([3.0, 4.0, 20.0])
     )
-    G = gtsam.Pose3()
-    n, h = _observe(X, G)
-    np.testing.assert_allclose(n, [0, 0, -1], atol=1e-12)  # up is -z (towards the camera)
+    n, h = _observe(X, gtsam.Pose3())
+    np.testing.assert_allclose(n, [0, 0, -1], atol=1e-12)  # up is towards the camera (-z)
     assert h == pytest.approx(20.0)
-    assert_jacobians(ground_frame.residual, [X, G], [n, h])
 
 
-def test_factor_matches_residual_and_skips_jacobians(rng):
-    X, G = random_pose(rng), random_pose(rng)
-    n, h = _observe(X, G)
-    n_meas = n + 0.01 * random_unit(rng)
-    f = ground_frame.make_ground_observation_factor(
-        1, 2, n_meas, h + 0.2, sigma_normal=0.5, sigma_height=2.0
-    )
-    v = gtsam.Values()
-    v.insert(1, X)
-    v.insert(2, G)
-    r, (JX, JG) = ground_frame.residual(X, G, n_meas / np.linalg.norm(n_meas), h + 0.2)
-    np.testing.assert_allclose(f.unwhitenedError(v), r, atol=1e-12)
-    assert r[2] == pytest.approx(-0.2)
-    A, b = f.linearize(v).jacobian()
-    W = np.diag([1 / 0.5, 1 / 0.5, 1 / 2.0])
-    np.testing.assert_allclose(A, W @ np.hstack([JX, JG]), atol=1e-9)
-    np.testing.assert_allclose(b, -W @ r, atol=1e-9)
-    # error() asks for no Jacobians: the residual is called with H None.
-    assert f.error(v) == pytest.approx(0.5 * float(np.sum((W @ r) ** 2)))
-
-
-def test_on_ground_factors_are_builtin_and_pin_the_height(rng):
-    G = random_pose(rng, 5.0)
-    p = G.inverse().transformFrom(np.array([2.0, -1.0, 0.0]))  # on the plane
+def test_on_ground_factors_pin_only_the_height(rng):
+    W = random_pose(rng, 5.0)
+    q = np.array([2.0, -1.0, 0.0])
     link, on_plane = ground_frame.make_on_ground_factors(10, 20, 30, sigma_height=0.1)
     v = gtsam.Values()
-    v.insert(10, p)
-    v.insert(20, G)
-    v.insert(30, G.transformFrom(p))
+    v.insert(10, W.transformFrom(q))
+    v.insert(20, W)
+    v.insert(30, q)
     assert link.error(v) < 1e-12 and on_plane.error(v) < 1e-12
-    v.update(30, G.transformFrom(p) + np.array([5.0, -3.0, 0.0]))  # in-plane: free
+    v.update(30, q + np.array([5.0, -3.0, 0.0]))  # in the plane: free
     assert on_plane.error(v) < 1e-12
-    v.update(30, G.transformFrom(p) + np.array([0.0, 0.0, 0.2]))  # 2 sigma off the plane
+    v.update(30, q + np.array([0.0, 0.0, 0.2]))  # 2 sigma off the plane
     assert on_plane.error(v) == pytest.approx(0.5 * 4.0)
 
 
 def test_end_to_end_object_on_a_slope(rng):
-    """A camera, a sloped ground frame seen once, one object's footpoint: LM finds the object."""
+    """A camera, a sloped ground seen once, one object's footpoint: LM finds the object."""
     from eyesky.factors import calibration, make_footpoint_factor
     from eyesky.frames import world_R_cam
 
     K = calibration(600.0, 600.0, 479.5, 269.5)
     X = gtsam.Pose3(gtsam.Rot3(world_R_cam(0, 0, 0.4, 0, -0.7, 0)), np.array([0.0, 0.0, 25.0]))
-    # ground_T_world of a plane tilted 8 deg whose frame origin is 1 m up
-    G = gtsam.Pose3(gtsam.Rot3.Rx(np.radians(8.0)), np.array([0.0, 0.0, 1.0])).inverse()
-    truth = G.inverse().transformFrom(np.array([7.0, 20.0, 0.0]))
-    cam = gtsam.PinholeCameraCal3_S2(X, K)
-    uv = cam.project(truth)
-    n, h = _observe(X, G)
+    W = gtsam.Pose3(gtsam.Rot3.Rx(np.radians(8.0)), np.array([0.0, 0.0, 1.0]))  # 8 deg, 1 m up
+    truth = W.transformFrom(np.array([7.0, 20.0, 0.0]))
+    uv = gtsam.PinholeCameraCal3_S2(X, K).project(truth)
+    n, h = _observe(X, W)
+    W0 = gtsam.Pose3()  # start from level ground at z = 0
     graph = gtsam.NonlinearFactorGraph()
     graph.add(gtsam.PriorFactorPose3(1, X, gtsam.noiseModel.Isotropic.Sigma(6, 1e-4)))
-    graph.add(
-        ground_frame.make_ground_observation_factor(
-            1, 2, n, h, sigma_normal=1e-3, sigma_height=0.02
-        )
-    )
-    graph.add(ground_frame.make_gauge_prior(2, G))
+    graph.add(ground_frame.make_ground_observation_factor(1, 2, n, h, X.between(W0), 1e-3, 0.02))
+    graph.add(ground_frame.make_gauge_prior(2, W0))
     graph.add(make_footpoint_factor(1, 3, uv + rng.normal(0, 0.5, 2), K, sigma_px=1.0))
     for f in ground_frame.make_on_ground_factors(3, 2, 4, sigma_height=0.02):
         graph.add(f)
     v = gtsam.Values()
     v.insert(1, X)
-    v.insert(2, gtsam.Pose3())  # start from level ground at z=0
+    v.insert(2, W0)
     v.insert(3, truth + np.array([3.0, -4.0, 2.0]))
     v.insert(4, np.zeros(3))
     est = gtsam.LevenbergMarquardtOptimizer(graph, v).optimize()
     assert np.linalg.norm(est.atPoint3(3) - truth) < 0.15
-    n_est = est.atPose3(2).rotation().matrix()[2, :]  # ground up-axis in world
-    n_true = G.rotation().matrix()[2, :]
+    n_est = est.atPose3(2).rotation().matrix()[:, 2]
+    n_true = W.rotation().matrix()[:, 2]
     assert np.degrees(np.arccos(np.clip(n_est @ n_true, -1, 1))) < 0.5

@@ -1,0 +1,14 @@
+"""``python -m benchmarks [NAME ...]``: run the named benchmarks (default: all)."""
+
+from __future__ import annotations
+
+import sys
+
+from benchmarks import backend
+
+BENCHMARKS = {"backend": backend.main}
+
+if __name__ == "__main__":
+    names = sys.argv[1:] or list(BENCHMARKS)
+    for name in names:
+        BENCHMARKS[name]([])

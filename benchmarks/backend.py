@@ -1,0 +1,179 @@
+"""The joint estimator against the paper's per-frame pipeline, on simulated flights.
+
+    .venv/bin/python -m benchmarks.backend [--scenes campus grass basketball] [--seeds 0 1]
+                                           [--frames 300] [--work DIR]
+
+Per scene and seed: simulate; run the flat-ground pipeline (``Det+Flat_Ground_Asmp``, which also
+records the measurements); add the oracle frontend's VO and ground-plane observations
+(:mod:`eyesky.sim.oracle`, known noise); then, on the same tracks:
+
+- ``Det+Trk+Our_Ground_Est``: each footpoint back-projected, frame by frame, through the
+  (noisy) observed plane of the ground cell it stands in, with the telemetry camera pose;
+- ``Joint online``: :class:`eyesky.backend.estimator.Estimator` (iSAM2 fixed-lag);
+- ``Joint offline``: :func:`eyesky.backend.estimator.batch_estimate` (LM, whole flight).
+
+Prints the Table-2 errors per range bin, the ratio of the joint estimates to
+``Det+Trk+Our_Ground_Est`` (target ≤ 0.6 in every bin), and the online update time per frame
+(median, p99; target 10 / 50 ms) against one batch solve of the same flight.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from eyesky.backend.estimator import Estimator, FrameEstimate, ObjectState, batch_estimate
+from eyesky.backend.measurements import FrameMeasurements
+from eyesky.config import EstimatorConfig, PipelineConfig
+from eyesky.evaluation.localization import LocalizationResult, evaluate_localization
+from eyesky.io.detections import read_ground_truth, read_tracks
+from eyesky.io.flight import load_flight
+from eyesky.io.outputs import attach_world, read_measurements, read_objects_3d, read_tum
+from eyesky.pipeline import run_flight
+from eyesky.records import Boxes
+from eyesky.sim import simulate_flight
+from eyesky.sim.oracle import add_oracle_observations
+
+BINS = ("overall", "near", "mid", "far")
+
+
+def _boxes(frames: list[FrameEstimate]) -> Boxes:
+    rows = [(f.frame, o.id, *o.ltwh, o.score, *o.world_p) for f in frames for o in f.objects]
+    a = np.array(rows, dtype=float).reshape(-1, 10)
+    return Boxes.from_arrays(
+        frame=a[:, 0], id=a[:, 1], ltwh=a[:, 2:6], score=a[:, 6], world=a[:, 7:10]
+    )
+
+
+def ground_est_baseline(camera, frames: list[FrameMeasurements]) -> list[FrameEstimate]:
+    """Per-frame back-projection through the last observed plane of each footpoint's cell."""
+    planes: dict[int, tuple[np.ndarray, float]] = {}  # region -> (world normal, offset d: n·x = d)
+    out = []
+    for m in frames:
+        if m.world_R_cam is None or m.baro_alt is None:
+            out.append(FrameEstimate(m.frame, m.time, None, ()))
+            continue
+        c = np.array([*(m.gps_enu[:2] if m.gps_enu is not None else (0.0, 0.0)), m.baro_alt])
+        R = m.world_R_cam
+        for g in m.ground:
+            n_w = R @ g.cam_n
+            planes[g.region] = (n_w, float(n_w @ c - g.height))
+        objs = []
+        for o in m.tracks:
+            n_w, d = planes.get(o.region, (np.array([0.0, 0.0, 1.0]), 0.0))
+            ray = np.array(
+                [(o.uv[0] - camera.cx) / camera.fx, (o.uv[1] - camera.cy) / camera.fy, 1.0]
+            )
+            r = R @ (ray / np.linalg.norm(ray))
+            den = float(n_w @ r)
+            s = (d - float(n_w @ c)) / den if den < -1e-3 else math.nan
+            p = c + s * r if s > 0 else np.full(3, math.nan)
+            objs.append(
+                ObjectState(o.id, o.category, p, None, np.full(3, math.nan), s, o.ltwh, o.score)
+            )
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, c
+        out.append(FrameEstimate(m.frame, m.time, T, tuple(objs)))
+    return out
+
+
+def _cells(r: LocalizationResult) -> list[str]:
+    return [
+        "–" if not b.count else f"{b.mean:.2f} ({b.std:.2f})"
+        for b in (r.absolute.overall, r.absolute.near, r.absolute.mid, r.absolute.far)
+    ]
+
+
+def run_one(
+    scene: str, seed: int, frames: int, work: Path, cfg: EstimatorConfig
+) -> dict[str, object]:
+    flight, run = work / f"{scene}-{seed}" / "flight", work / f"{scene}-{seed}" / "run"
+    if not (flight / "flight.yaml").exists():
+        simulate_flight(flight, scene=scene, seed=seed, frames=frames)
+    run_flight(flight, run, PipelineConfig())
+    fl = load_flight(flight)
+    gt = attach_world(
+        read_ground_truth(flight / "gt" / "gt.txt"),
+        read_objects_3d(flight / "gt" / "objects_3d.csv"),
+    )
+    gt_cam = read_tum(flight / "gt" / "camera.tum")
+    fps = fl.manifest.fps or 30.0  # type: ignore[attr-defined]
+    meas = [FrameMeasurements.from_json(d) for d in read_measurements(run / "measurements.jsonl")]
+    meas = add_oracle_observations(flight, meas, np.random.default_rng(seed))
+
+    def score(pred: Boxes) -> LocalizationResult:
+        return evaluate_localization(gt, pred, gt_cam, None, fps)
+
+    rows: dict[str, LocalizationResult] = {
+        "Det+Flat_Ground_Asmp": score(read_tracks(run / "tracks.txt"))
+    }
+    rows["Det+Trk+Our_Ground_Est"] = score(_boxes(ground_est_baseline(fl.camera, meas)))
+    est = Estimator(fl.camera, cfg)
+    online: list[FrameEstimate] = []
+    for m in meas:
+        online += est.add_frame(m)
+    online += est.finish()
+    rows["Joint online"] = score(_boxes(online))
+    tic = time.perf_counter()
+    offline = batch_estimate(fl.camera, meas, cfg)
+    batch_s = time.perf_counter() - tic
+    rows["Joint offline"] = score(_boxes(offline))
+    upd = np.array(est.stats.update_s) * 1e3
+    return {
+        "rows": rows,
+        "median_ms": float(np.median(upd)),
+        "p99_ms": float(np.percentile(upd, 99)),
+        "batch_s": batch_s,
+        "frames": len(meas),
+        "recoveries": est.stats.recoveries,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="benchmarks.backend")
+    ap.add_argument("--scenes", nargs="+", default=["campus", "grass", "basketball"])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0])
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument(
+        "--work", default=None, help="folder for flights and runs (default: a temp dir)"
+    )
+    args = ap.parse_args(argv)
+    work = Path(args.work or tempfile.mkdtemp(prefix="eyesky-bench-"))
+    cfg = dataclasses.replace(EstimatorConfig(), covariances=False)
+    print(f"# backend benchmark ({work})\n")
+    for scene in args.scenes:
+        for seed in args.seeds:
+            r = run_one(scene, seed, args.frames, work, cfg)
+            rows: dict[str, LocalizationResult] = r["rows"]  # type: ignore[assignment]
+            print(f"## {scene}, seed {seed}: 3D error [m], mean (std), by true range\n")
+            print("| method | overall | ≤10 m | 10–25 m | >25 m |\n|---|---|---|---|---|")
+            for name, res in rows.items():
+                print(f"| {name} | " + " | ".join(_cells(res)) + " |")
+            base = rows["Det+Trk+Our_Ground_Est"].absolute
+            for name in ("Joint online", "Joint offline"):
+                j = rows[name].absolute
+                ratios = [
+                    f"{getattr(j, b).mean / getattr(base, b).mean:.2f}"
+                    if getattr(base, b).count
+                    else "–"
+                    for b in BINS
+                ]
+                print(f"| {name} / Det+Trk+Our_Ground_Est | " + " | ".join(ratios) + " |")
+            per_frame_batch = 1e3 * float(r["batch_s"]) / int(r["frames"])  # type: ignore[arg-type]
+            med, p99 = float(r["median_ms"]), float(r["p99_ms"])  # type: ignore[arg-type]
+            print(
+                f"\nonline update: median {med:.1f} ms, p99 {p99:.1f} ms per frame "
+                f"(targets 10 / 50 ms); batch LM over the whole flight {r['batch_s']:.1f} s "
+                f"= {per_frame_batch:.1f} ms per frame (online median / batch per frame: "
+                f"{med / per_frame_batch:.2f}); solver recoveries: {r['recoveries']}\n"
+            )
+
+
+if __name__ == "__main__":
+    main()
