@@ -24,7 +24,7 @@ estimator:               # the joint estimator (localizer.method: joint)
   sigma_tilt_deg: 0.5    # logged roll/pitch + gimbal: camera tilt noise [deg]
   sigma_yaw_deg: 5.0     # compass heading noise [deg] (weak: compasses lie)
   gps_sigma_horizontal: 2.5  # GPS noise east/north [m] (Huber-robust)
-  gps_sigma_vertical: 10.0   # GPS noise up [m] (the barometer carries height)
+  gps_sigma_vertical: 5.0    # GPS noise up [m] (the barometer carries height)
   telemetry_delta_rot: 0.01    # without VO: frame-to-frame attitude change noise [rad]
   telemetry_delta_trans: 0.1   # without VO: frame-to-frame GPS change noise [m]; GPS error
                                #   is slowly varying, so its changes are far better than its values
@@ -37,6 +37,9 @@ estimator:               # the joint estimator (localizer.method: joint)
   on_ground_sigma: 0.1       # how far an object's ground point may be off its ground plane [m]
   ground_sigma_normal: 0.02  # default plane-observation normal noise [rad]
   ground_sigma_height: 0.1   # default plane-observation height noise [m]
+  gauge_sigma_heading: 0.01  # a ground frame's heading about its normal [rad]: a gauge, pinned
+  gauge_sigma_along: 0.1     # ... and its position along the plane [m]: pinned firmly, which
+                             #   keeps the system well conditioned and changes nothing observable
   home_ground_sigma_tilt_deg: 1.0  # the take-off ground: level to this [deg] ...
   home_ground_sigma_height: 0.3    # ... and at the barometer's zero to this [m]
   birth_velocity_sigma: 5.0  # prior on a new track's speed [m/s] (x5 for vehicles)
@@ -44,7 +47,10 @@ estimator:               # the joint estimator (localizer.method: joint)
   vertical_q: 1.0            # vertical white-acceleration PSD floor [m^2/s^3] (the ground holds height)
   link_gate_m: 2.0           # a detection this far from its track's prediction [m] ...
   link_gate_range: 0.05      # ... or this fraction of its range starts a new object segment
-  relinearize_threshold: 0.01  # iSAM2 relinearisation threshold
+  relinearize_threshold: 0.01  # iSAM2 relinearisation threshold (cameras, objects, bias)
+  relinearize_threshold_ground: 0.05  # ... for ground frames (each touches all its objects)
+  relinearize_skip: 1        # iSAM2: check for relinearisation every N updates
+  factorization: CHOLESKY    # iSAM2 factorisation: CHOLESKY (fast) or QR (robust, slower)
   covariances: true          # write marginal covariances (sigma_* in objects.csv)
 
 output:
