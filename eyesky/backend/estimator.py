@@ -333,64 +333,35 @@ class _Builder:
         new: gtsam.Values,
     ) -> None:
         cfg = self.cfg
+        home_tilt = math.radians(cfg.home_ground_sigma_tilt_deg)
+        tilt: float | None = None  # prior on the plane itself: tilt [rad], height [m]
+        height: float | None = None
         carried = self.carry.pop(G(r), None)
-        if carried is not None:
-            Gr = carried
-            graph.add(
-                factors.make_gauge_prior(
-                    G(r),
-                    Gr,
-                    cfg.gauge_sigma_heading,
-                    cfg.gauge_sigma_along,
-                    sigma_tilt=math.radians(2.0),
-                    sigma_height=0.3,
-                )
-            )
+        if carried is not None:  # re-anchored after a solver failure
+            Gr, tilt, height = carried, math.radians(2.0), 0.3
         elif obs:
             world_n = X_init.rotation().matrix() @ (obs[0].cam_n / np.linalg.norm(obs[0].cam_n))
             point = np.asarray(X_init.translation(), float) - obs[0].height * world_n
             Gr = _world_T_ground_from(world_n, point)
-            # The gauge (heading, position along the plane) is arbitrary: pin it firmly, which
-            # keeps the system well conditioned and changes no observable quantity.
-            graph.add(
-                factors.make_gauge_prior(G(r), Gr, cfg.gauge_sigma_heading, cfg.gauge_sigma_along)
-            )
-            if r == 0:
+            if r == 0:  # the take-off ground: level, at the barometer's zero
                 graph.add(
                     factors.make_gauge_prior(
-                        G(r),
-                        gtsam.Pose3(),
-                        sigma_heading=1e3,
-                        sigma_along=1e3,
-                        sigma_tilt=math.radians(cfg.home_ground_sigma_tilt_deg),
-                        sigma_height=cfg.home_ground_sigma_height,
+                        G(r), gtsam.Pose3(), 1e3, 1e3, home_tilt, cfg.home_ground_sigma_height
                     )
                 )
         else:
-            base = est.atPose3(G(0)) if est.exists(G(0)) else gtsam.Pose3()
-            Gr = base
+            Gr = est.atPose3(G(0)) if est.exists(G(0)) else gtsam.Pose3()
             if r == 0:
-                graph.add(
-                    factors.make_gauge_prior(
-                        G(r),
-                        Gr,
-                        cfg.gauge_sigma_heading,
-                        cfg.gauge_sigma_along,
-                        sigma_tilt=math.radians(cfg.home_ground_sigma_tilt_deg),
-                        sigma_height=cfg.home_ground_sigma_height,
-                    )
-                )
-            else:  # a region nobody measured: like the take-off ground, loosely
-                graph.add(
-                    factors.make_gauge_prior(
-                        G(r),
-                        Gr,
-                        cfg.gauge_sigma_heading,
-                        cfg.gauge_sigma_along,
-                        sigma_tilt=math.radians(10.0),
-                        sigma_height=2.0,
-                    )
-                )
+                tilt, height = home_tilt, cfg.home_ground_sigma_height
+            else:  # a region nobody measured yet: like the take-off ground, loosely
+                tilt, height = math.radians(10.0), 2.0
+        # The gauge (heading, position along the plane) is arbitrary: pin it firmly, which
+        # keeps the system well conditioned and changes no observable quantity.
+        graph.add(
+            factors.make_gauge_prior(
+                G(r), Gr, cfg.gauge_sigma_heading, cfg.gauge_sigma_along, tilt, height
+            )
+        )
         new.insert(G(r), Gr)
         self.regions.add(r)
 
