@@ -36,7 +36,7 @@ from eyesky.io.detections import read_ground_truth, read_tracks
 from eyesky.io.flight import load_flight
 from eyesky.io.outputs import attach_world, read_measurements, read_objects_3d, read_tum
 from eyesky.pipeline import run_flight
-from eyesky.records import Boxes
+from eyesky.records import Boxes, Trajectory
 from eyesky.sim import simulate_flight
 from eyesky.sim.oracle import add_oracle_observations
 
@@ -83,11 +83,21 @@ def ground_est_baseline(camera, frames: list[FrameMeasurements]) -> list[FrameEs
     return out
 
 
-def _cells(r: LocalizationResult) -> list[str]:
+def _cells(r: LocalizationResult, relative: bool = False) -> list[str]:
+    e = r.relative if relative else r.absolute
     return [
         "–" if not b.count else f"{b.mean:.2f} ({b.std:.2f})"
-        for b in (r.absolute.overall, r.absolute.near, r.absolute.mid, r.absolute.far)
+        for b in (e.overall, e.near, e.mid, e.far)
     ]
+
+
+def _trajectory(frames: list[FrameEstimate]) -> Trajectory:
+    poses = [f for f in frames if f.world_T_cam is not None]
+    return Trajectory.from_matrices(
+        [f.time for f in poses],
+        np.array([f.world_T_cam[:3, :3] for f in poses]),
+        np.array([f.world_T_cam[:3, 3] for f in poses]),
+    )
 
 
 def run_one(
@@ -119,11 +129,11 @@ def run_one(
     for m in meas:
         online += est.add_frame(m)
     online += est.finish()
-    rows["Joint online"] = score(_boxes(online))
+    rows["Joint online"] = score(_boxes(online), _trajectory(online))
     tic = time.perf_counter()
     offline = batch_estimate(fl.camera, meas, cfg)
     batch_s = time.perf_counter() - tic
-    rows["Joint offline"] = score(_boxes(offline))
+    rows["Joint offline"] = score(_boxes(offline), _trajectory(offline))
     upd = np.array(est.stats.update_s) * 1e3
     return {
         "rows": rows,
@@ -155,6 +165,13 @@ def main(argv: list[str] | None = None) -> None:
             print("| method | overall | ≤10 m | 10–25 m | >25 m |\n|---|---|---|---|---|")
             for name, res in rows.items():
                 print(f"| {name} | " + " | ".join(_cells(res)) + " |")
+            print(
+                "\nThe same, relative to the camera (|(obj − cam)_est − (obj − cam)_true|: "
+                "the camera's own GPS error taken out):\n"
+            )
+            print("| method | overall | ≤10 m | 10–25 m | >25 m |\n|---|---|---|---|---|")
+            for name, res in rows.items():
+                print(f"| {name} | " + " | ".join(_cells(res, relative=True)) + " |")
             base = rows["Det+Trk+Our_Ground_Est"].absolute
             for name in ("Joint online", "Joint offline"):
                 j = rows[name].absolute
@@ -164,7 +181,9 @@ def main(argv: list[str] | None = None) -> None:
                     else "–"
                     for b in BINS
                 ]
-                print(f"| {name} / Det+Trk+Our_Ground_Est | " + " | ".join(ratios) + " |")
+                print(
+                    f"| {name} / Det+Trk+Our_Ground_Est (absolute) | " + " | ".join(ratios) + " |"
+                )
             per_frame_batch = 1e3 * float(r["batch_s"]) / int(r["frames"])  # type: ignore[arg-type]
             med, p99 = float(r["median_ms"]), float(r["p99_ms"])  # type: ignore[arg-type]
             print(
