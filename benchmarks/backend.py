@@ -117,13 +117,14 @@ def run_one(
     meas = [FrameMeasurements.from_json(d) for d in read_measurements(run / "measurements.jsonl")]
     meas = add_oracle_observations(flight, meas, np.random.default_rng(seed))
 
-    def score(pred: Boxes) -> LocalizationResult:
-        return evaluate_localization(gt, pred, gt_cam, None, fps)
+    def score(pred: Boxes, cam: Trajectory) -> LocalizationResult:
+        return evaluate_localization(gt, pred, gt_cam, cam, fps)
 
     rows: dict[str, LocalizationResult] = {
-        "Det+Flat_Ground_Asmp": score(read_tracks(run / "tracks.txt"))
+        "Det+Flat_Ground_Asmp": score(read_tracks(run / "tracks.txt"), read_tum(run / "camera.tum"))
     }
-    rows["Det+Trk+Our_Ground_Est"] = score(_boxes(ground_est_baseline(fl.camera, meas)))
+    per_frame = ground_est_baseline(fl.camera, meas)
+    rows["Det+Trk+Our_Ground_Est"] = score(_boxes(per_frame), _trajectory(per_frame))
     est = Estimator(fl.camera, cfg)
     online: list[FrameEstimate] = []
     for m in meas:
