@@ -47,9 +47,10 @@ estimator:               # the joint estimator (localizer.method: joint)
   vertical_q: 1.0            # vertical white-acceleration PSD floor [m^2/s^3] (the ground holds height)
   link_gate_m: 2.0           # a detection this far from its track's prediction [m] ...
   link_gate_range: 0.05      # ... or this fraction of its range starts a new object segment
-  relinearize_threshold: 0.01  # iSAM2 relinearisation threshold (cameras, objects, bias)
+  relinearize_threshold: 0.1   # iSAM2 relinearisation threshold (cameras, objects, bias)
   relinearize_threshold_ground: 0.05  # ... for ground frames (each touches all its objects)
   relinearize_skip: 1        # iSAM2: check for relinearisation every N updates
+  partial_relinearization: true  # iSAM2: check only the variables an update touched
   factorization: CHOLESKY    # iSAM2 factorisation: CHOLESKY (fast) or QR (robust, slower)
   covariances: true          # write marginal covariances (sigma_* in objects.csv)
 

@@ -197,9 +197,10 @@ class EstimatorConfig:
     vertical_q: float = 1.0
     link_gate_m: float = 2.0
     link_gate_range: float = 0.05
-    relinearize_threshold: float = 0.01
+    relinearize_threshold: float = 0.1
     relinearize_threshold_ground: float = 0.05
     relinearize_skip: int = 1
+    partial_relinearization: bool = True
     factorization: Literal["QR", "CHOLESKY"] = "CHOLESKY"
     covariances: bool = True
 

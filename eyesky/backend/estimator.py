@@ -515,6 +515,9 @@ class Estimator:
             thresholds.insert((kind, np.full(dim, value)))
         params.setRelinearizeThreshold(thresholds)
         params.relinearizeSkip = self.cfg.relinearize_skip
+        # Check only the variables the update touched (the rest keep their linearisation):
+        # relinearising the whole window every frame was ~90 % of the update time.
+        params.enablePartialRelinearizationCheck = self.cfg.partial_relinearization
         # QR: VO (sub-mm) next to weak gauge priors (metres) is beyond Cholesky's precision.
         params.setFactorization(self.cfg.factorization)
 
