@@ -49,6 +49,7 @@ estimator:               # the joint estimator (localizer.method: joint)
   link_gate_range: 0.05      # ... or this fraction of its range starts a new object segment
   relinearize_threshold: 0.1   # iSAM2 relinearisation threshold (cameras, objects, bias)
   relinearize_threshold_ground: 0.05  # ... for ground frames (each touches all its objects)
+  relinearize_threshold_object: 0.1   # ... for object states [m, m/s]
   relinearize_skip: 1        # iSAM2: check for relinearisation every N updates
   partial_relinearization: true  # iSAM2: check only the variables an update touched
   factorization: CHOLESKY    # iSAM2 factorisation: CHOLESKY (fast) or QR (robust, slower)

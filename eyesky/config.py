@@ -199,6 +199,7 @@ class EstimatorConfig:
     link_gate_range: float = 0.05
     relinearize_threshold: float = 0.1
     relinearize_threshold_ground: float = 0.05
+    relinearize_threshold_object: float = 0.1
     relinearize_skip: int = 1
     partial_relinearization: bool = True
     factorization: Literal["QR", "CHOLESKY"] = "CHOLESKY"

@@ -501,15 +501,18 @@ class Estimator:
     def _new_smoother(self) -> gtsam.IncrementalFixedLagSmoother:
         params = gtsam.ISAM2Params()
         t, tg = self.cfg.relinearize_threshold, self.cfg.relinearize_threshold_ground
+        to = self.cfg.relinearize_threshold_object
         # Per variable kind: a ground frame touches every object on it, so relinearising it
         # re-eliminates most of the tree; it moves little once seen, so it gets a coarser one.
+        # Object points tens of metres away barely change their projection's Jacobian over
+        # decimetres, so they get a coarse one too.
         thresholds = gtsam.ISAM2ThresholdMap()
         for kind, dim, value in (
             ("x", 6, t),
             ("g", 6, tg),
-            ("p", 3, t),
-            ("q", 3, t),
-            ("v", 3, t),
+            ("p", 3, to),
+            ("q", 3, to),
+            ("v", 3, to),
             ("b", 1, t),
         ):
             thresholds.insert((kind, np.full(dim, value)))
