@@ -40,8 +40,10 @@ estimator:               # the joint estimator (localizer.method: joint)
   gauge_sigma_heading: 0.01  # a ground frame's heading about its normal [rad]: a gauge, pinned
   gauge_sigma_along: 0.1     # ... and its position along the plane [m]: pinned firmly, which
                              #   keeps the system well conditioned and changes nothing observable
-  home_ground_sigma_tilt_deg: 1.0  # the take-off ground: level to this [deg] ...
-  home_ground_sigma_height: 0.3    # ... and at the barometer's zero to this [m]
+  home_ground_sigma_tilt_deg: 0.05  # the take-off ground (region 0): level to this [deg] ...
+  home_ground_sigma_height: 0.05    # ... and at the barometer's zero to this [m]. Tight: with
+                                    #   no plane observations it is the flat-ground assumption;
+                                    #   looser, a metric motion prior shrinks the scene (issue 3)
   birth_velocity_sigma: 5.0  # prior on a new track's speed [m/s] (x5 for vehicles)
   max_link_gap_s: 2.0        # a track's states further apart than this are not linked
   vertical_q: 1.0            # vertical white-acceleration PSD floor [m^2/s^3] (the ground holds height)

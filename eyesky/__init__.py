@@ -24,6 +24,7 @@ __all__ = [
     "__version__",
     "evaluate_run",
     "load_flight",
+    "reoptimize",
     "run_flight",
     "simulate_flight",
 ]
@@ -42,6 +43,10 @@ def __getattr__(name: str):  # lazy: importing eyesky stays cheap (no cv2/gtsam/
         from eyesky.sim import simulate_flight
 
         return simulate_flight
+    if name == "reoptimize":
+        from eyesky.reoptimize import reoptimize
+
+        return reoptimize
     if name == "evaluate_run":
         from eyesky.evaluation.run import evaluate_run
 

@@ -190,8 +190,8 @@ class EstimatorConfig:
     ground_sigma_height: float = 0.1
     gauge_sigma_heading: float = 0.01
     gauge_sigma_along: float = 0.1
-    home_ground_sigma_tilt_deg: float = 1.0
-    home_ground_sigma_height: float = 0.3
+    home_ground_sigma_tilt_deg: float = 0.05
+    home_ground_sigma_height: float = 0.05
     birth_velocity_sigma: float = 5.0
     max_link_gap_s: float = 2.0
     vertical_q: float = 1.0

@@ -9,6 +9,7 @@ frame already written) and ``summary.json`` records how far the run got.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -29,7 +30,15 @@ from eyesky.frontend.flatground import CameraState, Mount, backproject_flat, cam
 from eyesky.io.flight import load_flight
 from eyesky.io.outputs import ObjectEstimate, RunWriter
 from eyesky.io.video import open_frames
-from eyesky.records import CATEGORY_IDS, Boxes, Camera, Telemetry, Trajectory, category_name
+from eyesky.records import (
+    CATEGORY_IDS,
+    Boxes,
+    Camera,
+    GeoPoint,
+    Telemetry,
+    Trajectory,
+    category_name,
+)
 from eyesky.tracking.iou import IouTracker
 
 logger = logging.getLogger(__name__)
@@ -175,6 +184,7 @@ def run_flight(
                 "end_to_end": done / total if total > 0 else None,
                 **{k: (done / v if v > 0 else None) for k, v in timings.items()},
             },
+            "camera": dataclasses.asdict(flight.camera),
             "config": to_dict(config),
         }
 
@@ -184,47 +194,14 @@ def run_flight(
 
     def write(fe: FrameEstimate) -> None:
         nonlocal written
-        objs = fe.objects
-        world = np.array([o.world_p for o in objs]).reshape(-1, 3)
-        boxes = Boxes.from_arrays(
-            frame=np.full(len(objs), fe.frame),
-            ltwh=np.array([o.ltwh for o in objs]).reshape(-1, 4),
-            id=[o.id for o in objs],
-            score=[o.score for o in objs],
-            category=[CATEGORY_IDS.get(o.category, -1) for o in objs],
-            world=world,
-        )
-        geo = enu_to_geodetic(world, home.as_tuple()) if home is not None and len(world) else None
-        rows = [
-            ObjectEstimate(
-                frame=fe.frame,
-                time=fe.time,
-                id=o.id,
-                category=o.category,
-                world_p_obj=o.world_p,
-                sigma=np.sqrt(np.diag(o.covariance))
-                if o.covariance is not None
-                else np.full(3, np.nan),
-                range_m=o.range_m,
-                geodetic=None if geo is None else tuple(geo[j]),
-            )
-            for j, o in enumerate(objs)
-            if np.all(np.isfinite(o.world_p))
-        ]
-        cam = None
-        if fe.world_T_cam is not None:
-            q = Trajectory.from_matrices(
-                [fe.time], fe.world_T_cam[None, :3, :3], fe.world_T_cam[None, :3, 3]
-            )
-            cam = (fe.time, fe.world_T_cam[:3, 3], q.world_q_cam[0])
-        writer.frame(boxes, rows, cam, None)
+        write_estimate(writer, fe, home)
         if fe.ground:
             ground_latest[:] = list(fe.ground)
         written = fe.frame
 
     ground_latest: list[GroundPlane] = []
     with RunWriter(out_dir) as writer:
-        writer.ground(_ground_json(config, video_t, ground_latest))
+        writer.ground(ground_json(config, video_t, ground_latest))
         writer.summary(summary())
         try:
             for k in range(1, n + 1):
@@ -294,12 +271,50 @@ def run_flight(
                         write(fe)
                 except Exception:  # noqa: BLE001 - never lose the error that stopped us
                     logger.exception("could not flush the estimator window")
-                    writer.ground(_ground_json(config, video_t, ground_latest))
+            writer.ground(ground_json(config, video_t, ground_latest))
             writer.summary(summary())
     total = time.perf_counter() - t_start
     return RunResult(
         Path(out_dir), done, n, len(track_ids), {"load": load_s, **timings, "total": total}
     )
+
+
+def write_estimate(writer: RunWriter, fe: FrameEstimate, home: GeoPoint | None) -> None:
+    """Append one finalised frame to a run folder (tracks.txt, objects.csv, camera.tum)."""
+    objs = fe.objects
+    world = np.array([o.world_p for o in objs]).reshape(-1, 3)
+    boxes = Boxes.from_arrays(
+        frame=np.full(len(objs), fe.frame),
+        ltwh=np.array([o.ltwh for o in objs]).reshape(-1, 4),
+        id=[o.id for o in objs],
+        score=[o.score for o in objs],
+        category=[CATEGORY_IDS.get(o.category, -1) for o in objs],
+        world=world,
+    )
+    geo = enu_to_geodetic(world, home.as_tuple()) if home is not None and len(world) else None
+    rows = [
+        ObjectEstimate(
+            frame=fe.frame,
+            time=fe.time,
+            id=o.id,
+            category=o.category,
+            world_p_obj=o.world_p,
+            sigma=np.sqrt(np.diag(o.covariance))
+            if o.covariance is not None
+            else np.full(3, np.nan),
+            range_m=o.range_m,
+            geodetic=None if geo is None else tuple(geo[j]),
+        )
+        for j, o in enumerate(objs)
+        if np.all(np.isfinite(o.world_p))
+    ]
+    cam = None
+    if fe.world_T_cam is not None:
+        q = Trajectory.from_matrices(
+            [fe.time], fe.world_T_cam[None, :3, :3], fe.world_T_cam[None, :3, 3]
+        )
+        cam = (fe.time, fe.world_T_cam[:3, 3], q.world_q_cam[0])
+    writer.frame(boxes, rows, cam, None)
 
 
 def _measurements(
@@ -333,7 +348,7 @@ def _measurements(
     )
 
 
-def _ground_json(
+def ground_json(
     config: PipelineConfig, video_t: np.ndarray, planes: list[GroundPlane]
 ) -> dict[str, Any]:
     t0 = float(video_t[0]) if len(video_t) else 0.0

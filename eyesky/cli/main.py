@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from eyesky import __version__
 from eyesky.errors import EyeskyError
 
-SUBCOMMANDS = ("demo", "simulate", "run", "track", "eval", "overlay", "view")
+SUBCOMMANDS = ("demo", "simulate", "run", "track", "eval", "reoptimize", "overlay", "view")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -71,3 +71,27 @@ def test_empty_detections_and_missing_telemetry(small_flight, tmp_path, capsys):
     code = main(["-q", "run", str(flight), "--out", str(tmp_path / "run2")])
     err = capsys.readouterr().err
     assert code == 1 and "telemetry.tlog" in err and "Traceback" not in err
+
+
+def test_reoptimize_a_recorded_run_without_its_video(small_flight, tmp_path, capsys):
+    flight = tmp_path / "flight"
+    shutil.copytree(small_flight, flight)
+    run_flight(flight, tmp_path / "run")
+    shutil.rmtree(flight / "frames")  # the video is not needed any more
+    code = main(["-q", "reoptimize", str(tmp_path / "run"), "--out", str(tmp_path / "re")])
+    assert code == 0, capsys.readouterr().err
+    summary = read_json(tmp_path / "re" / "summary.json")
+    assert summary["status"] == "complete" and summary["frames_written"] == 45
+    assert summary["seconds_per_minute_of_flight"] > 0
+    assert len(read_tum(tmp_path / "re" / "camera.tum")) == 45
+    objs = read_objects(tmp_path / "re" / "objects.csv")
+    assert objs and all(np.isfinite(o.sigma).all() for o in objs)  # batch marginals
+    report = evaluate_run(tmp_path / "re", small_flight)
+    assert report.localization.coverage[0] > 0.5
+    assert report.localization.absolute.overall.mean < 6.0
+    assert report.trajectory["none"].rmse < 5.0
+    # The same folder in and out is refused; a run without measurements is a clear error.
+    assert main(["-q", "reoptimize", str(tmp_path / "re"), "--out", str(tmp_path / "re")]) == 1
+    (tmp_path / "re" / "measurements.jsonl").write_text("")
+    assert main(["-q", "reoptimize", str(tmp_path / "re"), "--out", str(tmp_path / "x")]) == 1
+    assert "holds no measurements" in capsys.readouterr().err
