@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import sys
 
-from benchmarks import backend
+from benchmarks import backend, tracking
 
-BENCHMARKS = {"backend": backend.main}
+BENCHMARKS = {"backend": backend.main, "tracking": tracking.main}
 
 if __name__ == "__main__":
     names = sys.argv[1:] or list(BENCHMARKS)
