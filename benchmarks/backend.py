@@ -26,19 +26,30 @@ import tempfile
 import time
 from pathlib import Path
 
+import gtsam
 import numpy as np
 
-from eyesky.backend.estimator import Estimator, FrameEstimate, ObjectState, batch_estimate
+from eyesky.backend.estimator import (
+    Estimator,
+    FrameEstimate,
+    ObjectState,
+    batch_estimate,
+    batch_graph,
+)
+from eyesky.backend.keys import G, P, Q, V, X
 from eyesky.backend.measurements import FrameMeasurements
 from eyesky.config import EstimatorConfig, PipelineConfig
 from eyesky.evaluation.localization import LocalizationResult, evaluate_localization
+from eyesky.factors.ground_frame import plane_measurement
 from eyesky.io.detections import read_ground_truth, read_tracks
 from eyesky.io.flight import load_flight
 from eyesky.io.outputs import attach_world, read_measurements, read_objects_3d, read_tum
 from eyesky.pipeline import run_flight
 from eyesky.records import Boxes, Trajectory
 from eyesky.sim import simulate_flight
-from eyesky.sim.oracle import add_oracle_observations
+from eyesky.sim.oracle import add_oracle_observations, cell_of, cell_plane
+from eyesky.sim.terrain import Terrain
+from eyesky.tracking.iou import iou_matrix
 
 BINS = ("overall", "near", "mid", "far")
 
@@ -81,6 +92,73 @@ def ground_est_baseline(camera, frames: list[FrameMeasurements]) -> list[FrameEs
         T[:3, :3], T[:3, 3] = R, c
         out.append(FrameEstimate(m.frame, m.time, T, tuple(objs)))
     return out
+
+
+def crb_ratios(
+    camera, meas, cfg: EstimatorConfig, flight: Path, online, offline, gt: Boxes, fps: float
+) -> tuple[float, float, int]:
+    """RMSE / Cramér–Rao bound of the object positions, online and offline.
+
+    The bound: the marginal covariance of the batch problem (same measurements, same noise
+    models) linearised at the truth — true cameras, object points and velocities (each state
+    matched to its ground-truth box by IoU), true cell planes; the barometer bias, which the
+    simulator does not record, at its batch estimate.  Only states matched to the truth count.
+    """
+    import json
+
+    bg = batch_graph(camera, meas, cfg)
+    est = gtsam.LevenbergMarquardtOptimizer(bg.graph, bg.initial).optimize()
+    truth = gtsam.Values(est)
+    cams = read_tum(flight / "gt" / "camera.tum")
+    for m in meas:
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = cams.world_R_cam[m.frame - 1], cams.world_p_cam[m.frame - 1]
+        truth.update(X(m.frame), gtsam.Pose3(T))
+    terrain = Terrain.from_dict(json.loads((flight / "gt" / "scene.json").read_text())["terrain"])
+    for r in bg.regions:
+        if r == 0:
+            continue
+        n, p0 = cell_plane(terrain, *cell_of(r), 12.0)
+        W = est.atPose3(G(r))
+        Z = plane_measurement(n, float(-(n @ p0)), W)  # the true plane, the estimate's gauge
+        truth.update(G(r), Z)
+    by_frame = gt.by_frame()
+    pos = {(int(f), int(i)): w for f, i, w in zip(gt.frame, gt.id, gt.world, strict=True)}
+    on = {(f.frame, o.id): o.world_p for f in online for o in f.objects}
+    off = {(f.frame, o.id): o.world_p for f in offline for o in f.objects}
+    region = {(m.frame, o.id): o.region for m in meas for o in m.tracks}
+    box = {(m.frame, o.id): o.ltwh for m in meas for o in m.tracks}
+    matched = []
+    for (frame, tid), n in bg.state_of.items():
+        g = by_frame.get(frame)
+        if g is None:
+            continue
+        iou = iou_matrix(box[(frame, tid)][None], g.ltwh)[0]
+        j = int(np.argmax(iou))
+        if iou[j] < 0.5:
+            continue
+        gid = int(g.id[j])
+        p = g.world[j]
+        nxt, prv = pos.get((frame + 1, gid)), pos.get((frame - 1, gid))
+        v = (
+            ((nxt if nxt is not None else p) - (prv if prv is not None else p))
+            * fps
+            / ((nxt is not None) + (prv is not None) or 1)
+        )
+        truth.update(P(n), p)
+        truth.update(V(n), v)
+        truth.update(Q(n), truth.atPose3(G(region[(frame, tid)])).transformTo(p))
+        matched.append(((frame, tid), n, p))
+    marg = gtsam.Marginals(bg.graph, truth)
+    bound2 = np.array([np.trace(marg.marginalCovariance(P(n))) for _, n, _ in matched])
+    e_on = np.array([np.sum((on[k] - p) ** 2) for k, _, p in matched if k in on])
+    e_off = np.array([np.sum((off[k] - p) ** 2) for k, _, p in matched if k in off])
+    b = math.sqrt(float(np.mean(bound2)))
+    return (
+        math.sqrt(float(np.nanmean(e_on))) / b,
+        math.sqrt(float(np.nanmean(e_off))) / b,
+        len(matched),
+    )
 
 
 def _cells(r: LocalizationResult, relative: bool = False) -> list[str]:
@@ -136,6 +214,7 @@ def run_one(
     batch_s = time.perf_counter() - tic
     rows["Joint offline"] = score(_boxes(offline), _trajectory(offline))
     upd = np.array(est.stats.update_s) * 1e3
+    crb_on, crb_off, n_crb = crb_ratios(fl.camera, meas, cfg, flight, online, offline, gt, fps)
     return {
         "rows": rows,
         "median_ms": float(np.median(upd)),
@@ -143,6 +222,7 @@ def run_one(
         "batch_s": batch_s,
         "frames": len(meas),
         "recoveries": est.stats.recoveries,
+        "crb": (crb_on, crb_off, n_crb),
     }
 
 
@@ -186,6 +266,11 @@ def main(argv: list[str] | None = None) -> None:
                     f"| {name} / Det+Trk+Our_Ground_Est (absolute) | " + " | ".join(ratios) + " |"
                 )
             per_frame_batch = 1e3 * float(r["batch_s"]) / int(r["frames"])  # type: ignore[arg-type]
+            crb_on, crb_off, n_crb = r["crb"]  # type: ignore[misc]
+            print(
+                f"\nRMSE / Cramér–Rao bound over {n_crb} matched object states: online "
+                f"{crb_on:.2f} (target ≤ 1.3), offline {crb_off:.2f} (target ≤ 1.1)"
+            )
             med, p99 = float(r["median_ms"]), float(r["p99_ms"])  # type: ignore[arg-type]
             print(
                 f"\nonline update: median {med:.1f} ms, p99 {p99:.1f} ms per frame "

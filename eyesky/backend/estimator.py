@@ -642,6 +642,41 @@ class Estimator:
         return out
 
 
+@dataclass(frozen=True)
+class BatchGraph:
+    """The whole flight's factor graph with its initial values, and where each object state is.
+
+    ``state_of``: (frame, track id) -> object state index n (keys ``P(n)``, ``Q(n)``, ``V(n)``).
+    """
+
+    graph: gtsam.NonlinearFactorGraph
+    initial: gtsam.Values
+    state_of: dict[tuple[int, int], int]
+    regions: frozenset[int]
+
+
+def build_batch_graph(
+    camera: Camera, frames: list[FrameMeasurements], config: EstimatorConfig
+) -> tuple[_Builder, gtsam.NonlinearFactorGraph, gtsam.Values]:
+    """Every frame's factors in one graph (what :func:`batch_estimate` optimises)."""
+    builder = _Builder(camera, config)
+    graph = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    for m in frames:
+        g, new, _ = builder.build(m, values, values.exists)
+        graph.push_back(g)
+        values.insert(new)
+    return builder, graph, values
+
+
+def batch_graph(
+    camera: Camera, frames: Iterable[FrameMeasurements], config: EstimatorConfig | None = None
+) -> BatchGraph:
+    """The batch problem as a value, e.g. to linearise it at the truth (the Cramér–Rao bound)."""
+    builder, graph, values = build_batch_graph(camera, list(frames), config or EstimatorConfig())
+    return BatchGraph(graph, values, dict(builder.state_of), frozenset(builder.regions))
+
+
 def batch_estimate(
     camera: Camera,
     frames: Iterable[FrameMeasurements],
@@ -650,14 +685,8 @@ def batch_estimate(
 ) -> list[FrameEstimate]:
     """Offline: the same factors over the whole flight at once, Levenberg–Marquardt."""
     cfg = config or EstimatorConfig()
-    builder = _Builder(camera, cfg)
-    graph = gtsam.NonlinearFactorGraph()
-    values = gtsam.Values()
     frames = list(frames)
-    for m in frames:
-        g, new, _ = builder.build(m, values, values.exists)
-        graph.push_back(g)
-        values.insert(new)
+    builder, graph, values = build_batch_graph(camera, frames, cfg)
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
     est = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()

@@ -74,6 +74,12 @@ def region_of(ix: int, iy: int) -> int:
     return 1 + (ix + 5000) * 10000 + (iy + 5000)
 
 
+def cell_of(region: int) -> tuple[int, int]:
+    """Inverse of :func:`region_of`."""
+    ix, iy = divmod(region - 1, 10000)
+    return ix - 5000, iy - 5000
+
+
 def add_oracle_observations(
     flight_dir: str | Path,
     frames: list[FrameMeasurements],
