@@ -47,9 +47,8 @@ from eyesky.io.outputs import attach_world, read_measurements, read_objects_3d, 
 from eyesky.pipeline import run_flight
 from eyesky.records import Boxes, Trajectory
 from eyesky.sim import simulate_flight
-from eyesky.sim.oracle import add_oracle_observations, cell_of, cell_plane
+from eyesky.sim.oracle import add_oracle_observations, cell_of, cell_plane, match_to_truth
 from eyesky.sim.terrain import Terrain
-from eyesky.tracking.iou import iou_matrix
 
 BINS = ("overall", "near", "mid", "far")
 
@@ -131,11 +130,8 @@ def crb_ratios(
     matched = []
     for (frame, tid), n in bg.state_of.items():
         g = by_frame.get(frame)
-        if g is None:
-            continue
-        iou = iou_matrix(box[(frame, tid)][None], g.ltwh)[0]
-        j = int(np.argmax(iou))
-        if iou[j] < 0.5:
+        j = match_to_truth(box[(frame, tid)], g)
+        if j is None:
             continue
         gid = int(g.id[j])
         p = g.world[j]

@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import gtsam
@@ -96,6 +96,11 @@ class _Stats:
     skipped_observations: int = 0
 
 
+def _brief(e: Exception) -> str:
+    """gtsam's exception text (several lines, starting with a newline) as one short line."""
+    return " ".join(str(e).split())[:200]
+
+
 def _pose_matrix(p: gtsam.Pose3) -> Array:
     return np.asarray(p.matrix(), dtype=float)
 
@@ -139,9 +144,11 @@ class _Builder:
         self.carry: dict[int, object] = {}  # key -> value to re-anchor after a restart
         self.prev_raw: gtsam.Pose3 | None = None
         self.prev_had_gps = False
+        self.stats_skipped = 0  # footpoints whose ray met no ground (no state made)
+        self.stats_gated = 0  # detections too far from their track's prediction to link
 
     def build(
-        self, m: FrameMeasurements, est: gtsam.Values, alive: callable
+        self, m: FrameMeasurements, est: gtsam.Values, alive: Callable[[int], bool]
     ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, dict[int, float]]:
         cfg = self.cfg
         graph = gtsam.NonlinearFactorGraph()
@@ -375,7 +382,7 @@ class _Builder:
         new: gtsam.Values,
         graph: gtsam.NonlinearFactorGraph,
         stamps: dict[int, float],
-        alive: callable,
+        alive: Callable[[int], bool],
     ) -> None:
         cfg = self.cfg
         Gr = new.atPose3(G(o.region)) if new.exists(G(o.region)) else est.atPose3(G(o.region))
@@ -434,9 +441,6 @@ class _Builder:
             )
         self.tracks[o.id] = _TrackState(n, t)
         self.state_of[(k, o.id)] = n
-
-    stats_skipped = 0
-    stats_gated = 0
 
     def _backproject(self, uv: Array, X_cam: gtsam.Pose3, Gr: gtsam.Pose3) -> Array | None:
         """The footpoint's ray from ``X_cam`` meets the ground frame ``Gr`` (world_T_ground)."""
@@ -540,7 +544,7 @@ class Estimator:
             logger.warning(
                 "frame %d: the solver failed (%s); re-initialising the window",
                 m.frame,
-                " ".join(str(e).split())[:200],
+                _brief(e),
             )
             out = self._emit(lambda f: True)  # the last good estimate of the window is kept
             self._restart(m)
@@ -560,8 +564,6 @@ class Estimator:
     def _restart(self, m: FrameMeasurements) -> None:
         self.stats.recoveries += 1
         carry: dict[int, object] = {}
-        if self._est.exists(X(self._builder.prev[0] if self._builder.prev else -1)):
-            pass
         for r in self._builder.regions:
             if self._est.exists(G(r)):
                 carry[G(r)] = self._est.atPose3(G(r))
@@ -581,7 +583,7 @@ class Estimator:
             logger.warning(
                 "frame %d: dropped after a second solver failure (%s)",
                 m.frame,
-                str(e).splitlines()[0],
+                _brief(e),
             )
             self._builder = _Builder(self.camera, self.cfg)
             self._builder.next_state = builder.next_state
@@ -695,7 +697,7 @@ def batch_estimate(
         try:
             marginals = gtsam.Marginals(graph, est)
         except RuntimeError as e:
-            logger.warning("batch: no covariances (%s)", str(e).splitlines()[0])
+            logger.warning("batch: no covariances (%s)", _brief(e))
 
     def cov(key: int) -> Array | None:
         return None if marginals is None else np.asarray(marginals.marginalCovariance(key), float)

@@ -49,7 +49,8 @@ def _read_rows(path: Path, min_cols: int, what: str, allow_empty: bool) -> np.nd
                 raise DetectionsError(path, f"line {lineno}: not a number in {s[:60]!r}") from None
             if ncols is None:
                 ncols = len(vals)
-            vals = (vals + [np.nan] * ncols)[:ncols] if len(vals) != ncols else vals
+            # Rows shorter or longer than the first one: pad with NaN / cut to its width.
+            vals = (vals + [np.nan] * ncols)[:ncols]
             rows.append(vals)
     if not rows:
         if allow_empty:

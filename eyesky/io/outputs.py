@@ -20,7 +20,7 @@ import numpy as np
 
 from eyesky.errors import EyeskyError
 from eyesky.io.detections import format_track_row
-from eyesky.records import CATEGORY_IDS, Boxes, Trajectory, category_name
+from eyesky.records import Boxes, Trajectory, category_name
 
 OBJECTS_HEADER = (
     "frame,time,id,class,east,north,up,sigma_east,sigma_north,sigma_up,range_m,lat,lon,alt"
@@ -328,7 +328,6 @@ class RunWriter:
 
 
 __all__ = [
-    "CATEGORY_IDS",
     "ObjectEstimate",
     "RunWriter",
     "attach_world",

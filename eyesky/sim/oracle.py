@@ -29,7 +29,7 @@ from eyesky.backend.measurements import FrameMeasurements, GroundObservation, Re
 from eyesky.io.detections import read_ground_truth
 from eyesky.io.flight import load_flight
 from eyesky.io.outputs import attach_world, read_objects_3d, read_tum
-from eyesky.records import Array
+from eyesky.records import Array, Boxes
 from eyesky.sim.terrain import Terrain
 from eyesky.tracking.iou import iou_matrix
 
@@ -74,6 +74,15 @@ def region_of(ix: int, iy: int) -> int:
     return 1 + (ix + 5000) * 10000 + (iy + 5000)
 
 
+def match_to_truth(ltwh: Array, gt_frame: Boxes | None, iou_threshold: float = 0.5) -> int | None:
+    """Index of the ground-truth box (of one frame) a tracked box ``ltwh`` (4,) is, or None."""
+    if gt_frame is None or len(gt_frame) == 0:
+        return None
+    iou = iou_matrix(np.asarray(ltwh, float)[None], gt_frame.ltwh)[0]
+    j = int(np.argmax(iou))
+    return j if iou[j] >= iou_threshold else None
+
+
 def cell_of(region: int) -> tuple[int, int]:
     """Inverse of :func:`region_of`."""
     ix, iy = divmod(region - 1, 10000)
@@ -114,12 +123,8 @@ def add_oracle_observations(
         tracks = []
         cells = set()
         for o in m.tracks:
-            world = None
-            if g is not None and len(g):
-                iou = iou_matrix(o.ltwh[None], g.ltwh)[0]
-                j = int(np.argmax(iou))
-                if iou[j] >= 0.5:
-                    world = g.world[j]
+            j = match_to_truth(o.ltwh, g)
+            world = None if j is None else g.world[j]
             if world is None:  # a false positive: where a flat ground would put it
                 d = T[:3, :3] @ camera.rays(o.uv[None])[0]
                 s = -T[2, 3] / d[2] if d[2] < -1e-3 else 50.0
