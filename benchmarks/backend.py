@@ -110,6 +110,8 @@ def crb_ratios(
     truth = gtsam.Values(est)
     cams = read_tum(flight / "gt" / "camera.tum")
     for m in meas:
+        if not truth.exists(X(m.frame)):  # not a keyframe
+            continue
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = cams.world_R_cam[m.frame - 1], cams.world_p_cam[m.frame - 1]
         truth.update(X(m.frame), gtsam.Pose3(T))
@@ -210,11 +212,14 @@ def run_one(
     batch_s = time.perf_counter() - tic
     rows["Joint offline"] = score(_boxes(offline), _trajectory(offline))
     upd = np.array(est.stats.update_s) * 1e3
+    per_frame = np.array(est.stats.frame_s) * 1e3
     crb_on, crb_off, n_crb = crb_ratios(fl.camera, meas, cfg, flight, online, offline, gt, fps)
     return {
         "rows": rows,
         "median_ms": float(np.median(upd)),
         "p99_ms": float(np.percentile(upd, 99)),
+        "frame_mean_ms": float(np.mean(per_frame)),
+        "frame_p99_ms": float(np.percentile(per_frame, 99)),
         "batch_s": batch_s,
         "frames": len(meas),
         "recoveries": est.stats.recoveries,
@@ -268,11 +273,13 @@ def main(argv: list[str] | None = None) -> None:
                 f"{crb_on:.2f} (target ≤ 1.3), offline {crb_off:.2f} (target ≤ 1.1)"
             )
             med, p99 = float(r["median_ms"]), float(r["p99_ms"])  # type: ignore[arg-type]
+            fmean, fp99 = float(r["frame_mean_ms"]), float(r["frame_p99_ms"])  # type: ignore[arg-type]
             print(
-                f"\nonline update: median {med:.1f} ms, p99 {p99:.1f} ms per frame "
-                f"(targets 10 / 50 ms); batch LM over the whole flight {r['batch_s']:.1f} s "
-                f"= {per_frame_batch:.1f} ms per frame (online median / batch per frame: "
-                f"{med / per_frame_batch:.2f}); solver recoveries: {r['recoveries']}\n"
+                f"\nonline: keyframe update median {med:.1f} ms, p99 {p99:.1f} ms; per video "
+                f"frame mean {fmean:.1f} ms, p99 {fp99:.1f} ms (targets: median 10, p99 50 ms "
+                f"per frame); batch LM over the whole flight {r['batch_s']:.1f} s "
+                f"= {per_frame_batch:.1f} ms per frame (online mean per frame / batch per frame: "
+                f"{fmean / per_frame_batch:.2f}); solver recoveries: {r['recoveries']}\n"
             )
 
 

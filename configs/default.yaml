@@ -18,6 +18,8 @@ localizer:
 
 estimator:               # the joint estimator (localizer.method: joint)
   lag_s: 3.0             # sliding window [s]; a frame is written when it leaves the window
+  keyframe_interval_s: 0.1  # states (camera, objects) every this many seconds, and at every
+                            #   ground observation; frames between are interpolated. 0: every frame
   sigma_baro: 0.2        # barometer height noise [m]
   sigma_baro_bias: 0.3   # prior on the barometer bias at the start [m]
   baro_bias_rate: 0.05   # bias random walk [m/sqrt(s)]

@@ -170,6 +170,7 @@ class EstimatorConfig:
     """The joint estimator (:mod:`eyesky.backend.estimator`): noise models and the window."""
 
     lag_s: float = 3.0
+    keyframe_interval_s: float = 0.1
     sigma_baro: float = 0.2
     sigma_baro_bias: float = 0.3
     baro_bias_rate: float = 0.05

@@ -21,7 +21,13 @@ from typing import Any
 import numpy as np
 
 from eyesky import __version__
-from eyesky.backend.estimator import Estimator, FrameEstimate, GroundPlane, ObjectState
+from eyesky.backend.estimator import (
+    Estimator,
+    FrameEstimate,
+    GroundPlane,
+    ObjectState,
+    batch_estimate,
+)
 from eyesky.backend.measurements import FrameMeasurements, TrackObservation
 from eyesky.config import PipelineConfig, to_dict
 from eyesky.errors import EyeskyError
@@ -102,8 +108,15 @@ def run_flight(
     out_dir: str | Path,
     config: PipelineConfig | None = None,
     progress: Progress | None = None,
+    offline: bool = False,
 ) -> RunResult:
-    """Run the pipeline over a flight folder and write the run folder (FORMATS.md)."""
+    """Run the pipeline over a flight folder and write the run folder (FORMATS.md).
+
+    ``offline``: no sliding window — every frame's measurements are gathered (and written to
+    ``measurements.jsonl`` as they come) and the whole flight is solved at once (batch LM)
+    when the video ends; the best accuracy, when latency does not matter.  With the flat
+    localiser there is nothing to solve and ``offline`` changes nothing.
+    """
     config = config or PipelineConfig()
     t_start = time.perf_counter()
     flight = load_flight(flight_dir)
@@ -163,6 +176,7 @@ def run_flight(
                 "home": None if home is None else list(home.as_tuple()),
                 "frames_without_telemetry": len(missing),
             },
+            "mode": "offline (batch LM)" if batch else "online",
             "components": {
                 "tracker": "iou",
                 "localizer": config.localizer.method,
@@ -189,7 +203,13 @@ def run_flight(
         }
 
     joint = config.localizer.method == "joint"
-    estimator = Estimator(flight.camera, config.estimator, keep_history=False) if joint else None
+    batch = joint and offline
+    estimator = (
+        Estimator(flight.camera, config.estimator, keep_history=False)
+        if joint and not offline
+        else None
+    )
+    recorded: list[FrameMeasurements] = []  # offline: the whole flight, solved at the end
     written = 0
 
     def write(fe: FrameEstimate) -> None:
@@ -214,7 +234,10 @@ def run_flight(
                 state = camera_state(tel.attitude[i], tel.baro_alt[i], tel.gps_enu[i, :2], mount)
                 m_k = _measurements(k, float(video_t[i]), tel, i, state, tracks, flight.camera)
                 writer.measurements(m_k.to_json())
-                if estimator is None:
+                if batch:
+                    recorded.append(m_k)
+                    finals = []
+                elif estimator is None:
                     world, rng = backproject_flat(
                         flight.camera, state, tracks.bottom_centre, config.localizer
                     )
@@ -257,12 +280,21 @@ def run_flight(
                 timings["localization"] += time.perf_counter() - t2
                 for fe in finals:
                     write(fe)
+            if batch:
+                t2 = time.perf_counter()
+                logger.info("offline: solving %d frames at once (batch LM)", len(recorded))
+                finals = batch_estimate(flight.camera, recorded, config.estimator)
+                timings["localization"] += time.perf_counter() - t2
+                for fe in finals:
+                    write(fe)
             status = "complete"
         except EyeskyError as e:
             status, error = "failed", str(e)
             raise
         except KeyboardInterrupt:
             status, error = "interrupted", "interrupted by the user"
+            if batch:
+                error += "; its measurements are kept: `eyesky reoptimize` solves them"
             raise
         finally:
             if estimator is not None and status != "complete":
@@ -271,6 +303,12 @@ def run_flight(
                         write(fe)
                 except Exception:  # noqa: BLE001 - never lose the error that stopped us
                     logger.exception("could not flush the estimator window")
+            if batch and status == "failed" and recorded:
+                try:  # the frames before the failure are measured: solve them
+                    for fe in batch_estimate(flight.camera, recorded, config.estimator):
+                        write(fe)
+                except Exception:  # noqa: BLE001 - never lose the error that stopped us
+                    logger.exception("could not solve the frames recorded before the failure")
             writer.ground(ground_json(config, video_t, ground_latest))
             writer.summary(summary())
     total = time.perf_counter() - t_start

@@ -31,6 +31,7 @@ import gtsam
 import numpy as np
 
 from eyesky import factors
+from eyesky.backend.keyframes import Keyframer, interpolate_pose
 from eyesky.backend.keys import B, G, P, Q, V, X
 from eyesky.backend.measurements import FrameMeasurements, GroundObservation, TrackObservation
 from eyesky.config import EstimatorConfig
@@ -90,7 +91,8 @@ class _TrackState:
 
 @dataclass
 class _Stats:
-    update_s: list[float] = field(default_factory=list)
+    update_s: list[float] = field(default_factory=list)  # per keyframe update [s]
+    frame_s: list[float] = field(default_factory=list)  # per frame added, keyframe or not [s]
     recoveries: int = 0
     missing_covariances: int = 0
     skipped_observations: int = 0
@@ -481,6 +483,59 @@ def _object_states(
     return tuple(out)
 
 
+def _interpolated(m: FrameMeasurements, a: FrameEstimate, b: FrameEstimate | None) -> FrameEstimate:
+    """A frame between keyframes ``a`` and ``b`` (``b`` None: after the last keyframe), from
+    their estimates: see :mod:`eyesky.backend.keyframes`."""
+    span = None if b is None else max(b.time - a.time, 1e-9)
+    s = 0.0 if span is None else min(max((m.time - a.time) / span, 0.0), 1.0)
+    pose = a.world_T_cam
+    if b is not None and b.world_T_cam is not None:
+        pose = b.world_T_cam if pose is None else interpolate_pose(pose, b.world_T_cam, s)
+    c = None if pose is None else pose[:3, 3]
+
+    def finite(f: FrameEstimate | None) -> dict[int, ObjectState]:
+        if f is None:
+            return {}
+        return {o.id: o for o in f.objects if np.all(np.isfinite(o.world_p))}
+
+    at_a, at_b = finite(a), finite(b)
+    out = []
+    for o in m.tracks:
+        oa, ob = at_a.get(o.id), at_b.get(o.id)
+        if oa is not None and ob is not None:
+            p = (1.0 - s) * oa.world_p + s * ob.world_p
+            v = (1.0 - s) * oa.velocity + s * ob.velocity
+            cov = oa.covariance if s < 0.5 else ob.covariance
+        elif oa is not None:
+            p, v, cov = oa.world_p + (m.time - a.time) * oa.velocity, oa.velocity, oa.covariance
+        elif ob is not None and b is not None:
+            p, v, cov = ob.world_p - (b.time - m.time) * ob.velocity, ob.velocity, ob.covariance
+        else:
+            p, v, cov = np.full(3, np.nan), np.full(3, np.nan), None
+        rng = float(np.linalg.norm(p - c)) if c is not None and np.all(np.isfinite(p)) else math.nan
+        out.append(ObjectState(o.id, o.category, p, cov, v, rng, o.ltwh, o.score))
+    return FrameEstimate(m.frame, m.time, pose, tuple(out), a.ground)
+
+
+class _Emitter:
+    """Puts keyframe estimates and the frames between them out in frame order."""
+
+    def __init__(self) -> None:
+        self.last_key: FrameEstimate | None = None
+        self.between: list[FrameMeasurements] = []  # non-key frames since ``last_key``
+
+    def key(self, fe: FrameEstimate) -> list[FrameEstimate]:
+        out = [_interpolated(m, self.last_key, fe) for m in self.between] if self.last_key else []
+        self.last_key, self.between = fe, []
+        return [*out, fe]
+
+    def flush(self) -> list[FrameEstimate]:
+        """The frames after the last keyframe (moved on from it by their velocities)."""
+        out = [_interpolated(m, self.last_key, None) for m in self.between] if self.last_key else []
+        self.between = []
+        return out
+
+
 class Estimator:
     """Online joint estimation over a sliding window (iSAM2 fixed-lag smoother).
 
@@ -498,7 +553,9 @@ class Estimator:
         self._builder = _Builder(camera, self.cfg)
         self._smoother = self._new_smoother()
         self._est = gtsam.Values()
-        self._pending: list[FrameMeasurements] = []
+        self._pending: list[tuple[FrameMeasurements, bool]] = []  # (frame, is a keyframe)
+        self._keyframer = Keyframer(self.cfg.keyframe_interval_s)
+        self._emitter = _Emitter()
         self._history: list[FrameEstimate] = []
         self.stats = _Stats()
 
@@ -534,9 +591,15 @@ class Estimator:
         return self._est.exists(key)
 
     def add_frame(self, m: FrameMeasurements) -> list[FrameEstimate]:
-        """Add one frame's measurements; returns the frames finalised by this update."""
+        """Add one frame's measurements; returns the frames finalised by this update (in frame
+        order).  Only keyframes update the graph (:mod:`eyesky.backend.keyframes`)."""
         tic = time.perf_counter()
-        graph, new, stamps = self._builder.build(m, self._est, self._alive)
+        km = self._keyframer.push(m)
+        if km is None:
+            self._pending.append((m, False))
+            self.stats.frame_s.append(time.perf_counter() - tic)
+            return []
+        graph, new, stamps = self._builder.build(km, self._est, self._alive)
         try:
             self._smoother.update(graph, new, stamps)
             self._est = self._smoother.calculateEstimate()
@@ -547,19 +610,21 @@ class Estimator:
                 _brief(e),
             )
             out = self._emit(lambda f: True)  # the last good estimate of the window is kept
-            self._restart(m)
-            self.stats.update_s.append(time.perf_counter() - tic)
+            self._restart(km)
+            self._record(tic)
             return out
-        self._pending.append(m)
-        dt = (
-            1.0 / 30.0
-            if len(self._pending) < 2
-            else max(self._pending[-1].time - self._pending[-2].time, 1e-3)
-        )
+        self._pending.append((m, True))
+        keys = [f for f, is_key in self._pending if is_key]
+        dt = 1.0 / 30.0 if len(keys) < 2 else max(keys[-1].time - keys[-2].time, 1e-3)
         horizon = m.time - (self.cfg.lag_s - 1.5 * dt)
         out = self._emit(lambda f: f.time <= horizon)
-        self.stats.update_s.append(time.perf_counter() - tic)
+        self._record(tic)
         return out
+
+    def _record(self, tic: float) -> None:
+        dt = time.perf_counter() - tic
+        self.stats.update_s.append(dt)
+        self.stats.frame_s.append(dt)
 
     def _restart(self, m: FrameMeasurements) -> None:
         self.stats.recoveries += 1
@@ -578,7 +643,7 @@ class Estimator:
         try:
             self._smoother.update(graph, new, stamps)
             self._est = self._smoother.calculateEstimate()
-            self._pending.append(m)
+            self._pending.append((m, True))
         except RuntimeError as e:  # the frame itself is unusable: drop it, start clean next time
             logger.warning(
                 "frame %d: dropped after a second solver failure (%s)",
@@ -590,46 +655,82 @@ class Estimator:
             self._smoother = self._new_smoother()
             self._est = gtsam.Values()
 
-    def _cov(self, key: int) -> Array | None:
-        if not self.cfg.covariances:
-            return None
+    def _covariances(self, keys: list[int]) -> dict[int, Array]:
+        """Marginal covariances of ``keys``, in one joint marginal (one pass over the Bayes tree:
+        per key, each call walks from its clique to the root again)."""
+        if not self.cfg.covariances or not keys:
+            return {}
         try:
-            return np.asarray(self._smoother.marginalCovariance(key), float)
+            jm = self._smoother.getISAM2().jointMarginalCovariance(gtsam.KeyVector(keys))
+            return {k: np.asarray(jm.at(k, k), float) for k in keys}
         except (RuntimeError, IndexError):
-            self.stats.missing_covariances += 1
-            return None
+            out = {}
+            for k in keys:
+                try:
+                    out[k] = np.asarray(self._smoother.marginalCovariance(k), float)
+                except (RuntimeError, IndexError):
+                    self.stats.missing_covariances += 1
+            return out
+
+    def _key_estimate(self, m: FrameMeasurements) -> FrameEstimate:
+        pose = self._est.atPose3(X(m.frame)) if self._est.exists(X(m.frame)) else None
+        keys = [
+            P(self._builder.state_of[(m.frame, o.id)])
+            for o in m.tracks
+            if (m.frame, o.id) in self._builder.state_of
+        ]
+        keys = [k for k in keys if self._est.exists(k)]
+        if self._est.exists(G(0)):
+            keys.append(G(0))
+        cov = self._covariances(keys)
+        ground = tuple(
+            ground_plane_of(r, self._est.atPose3(G(r)), cov.get(G(r)) if r == 0 else None)
+            for r in sorted(self._builder.regions)
+            if self._est.exists(G(r))
+        )
+        fe = FrameEstimate(
+            m.frame,
+            m.time,
+            None if pose is None else _pose_matrix(pose),
+            _object_states(m, self._builder, self._est, pose, cov.get),
+            ground,
+        )
+        for o in m.tracks:
+            self._builder.state_of.pop((m.frame, o.id), None)
+        return fe
 
     def _emit(self, due) -> list[FrameEstimate]:
-        out = []
-        keep = []
-        for m in self._pending:
-            if not due(m):
-                keep.append(m)
-                continue
-            pose = self._est.atPose3(X(m.frame)) if self._est.exists(X(m.frame)) else None
-            ground = tuple(
-                ground_plane_of(r, self._est.atPose3(G(r)), self._cov(G(r)) if r == 0 else None)
-                for r in sorted(self._builder.regions)
-                if self._est.exists(G(r))
-            )
-            fe = FrameEstimate(
-                m.frame,
-                m.time,
-                None if pose is None else _pose_matrix(pose),
-                _object_states(m, self._builder, self._est, pose, self._cov),
-                ground,
-            )
-            for o in m.tracks:
-                self._builder.state_of.pop((m.frame, o.id), None)
-            out.append(fe)
+        """Finalise the due keyframes, each after the frames between it and the one before."""
+        out: list[FrameEstimate] = []
+        keep: list[tuple[FrameMeasurements, bool]] = []
+        for m, is_key in self._pending:
+            if keep or not due(m):
+                keep.append((m, is_key))
+            elif is_key:
+                out.extend(self._emitter.key(self._key_estimate(m)))
+            else:
+                self._emitter.between.append(m)
         self._pending = keep
         if self.keep_history:
             self._history.extend(out)
         return out
 
     def finish(self) -> list[FrameEstimate]:
-        """Finalise every frame still in the window."""
-        return self._emit(lambda f: True)
+        """Finalise every frame still in the window (the last one made a keyframe first)."""
+        km = self._keyframer.close()
+        if km is not None and self._pending and self._pending[-1][0].frame == km.frame:
+            graph, new, stamps = self._builder.build(km, self._est, self._alive)
+            try:
+                self._smoother.update(graph, new, stamps)
+                self._est = self._smoother.calculateEstimate()
+                self._pending[-1] = (self._pending[-1][0], True)
+            except RuntimeError as e:  # it stays a frame between keyframes: extrapolated
+                logger.warning("frame %d: the solver failed (%s)", km.frame, _brief(e))
+        out = self._emit(lambda f: True)
+        tail = self._emitter.flush()
+        if self.keep_history:
+            self._history.extend(tail)
+        return out + tail
 
     def camera_trajectory(self) -> list[tuple[float, Array]]:
         """(time, world_T_cam (4, 4)) of every finalised frame (``keep_history`` only)."""
@@ -657,14 +758,24 @@ class BatchGraph:
     regions: frozenset[int]
 
 
+def keyframes_of(
+    frames: Iterable[FrameMeasurements], config: EstimatorConfig
+) -> list[FrameMeasurements]:
+    """The keyframes of a flight, their VO composed between them (as the online estimator)."""
+    kf = Keyframer(config.keyframe_interval_s)
+    out = [km for km in map(kf.push, frames) if km is not None]
+    last = kf.close()
+    return out if last is None else [*out, last]
+
+
 def build_batch_graph(
     camera: Camera, frames: list[FrameMeasurements], config: EstimatorConfig
 ) -> tuple[_Builder, gtsam.NonlinearFactorGraph, gtsam.Values]:
-    """Every frame's factors in one graph (what :func:`batch_estimate` optimises)."""
+    """Every keyframe's factors in one graph (what :func:`batch_estimate` optimises)."""
     builder = _Builder(camera, config)
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
-    for m in frames:
+    for m in keyframes_of(frames, config):
         g, new, _ = builder.build(m, values, values.exists)
         graph.push_back(g)
         values.insert(new)
@@ -702,21 +813,25 @@ def batch_estimate(
     def cov(key: int) -> Array | None:
         return None if marginals is None else np.asarray(marginals.marginalCovariance(key), float)
 
+    key_frames = {m.frame for m in keyframes_of(frames, cfg)}
+    emitter = _Emitter()
     out = []
     for m in frames:
+        if m.frame not in key_frames:
+            emitter.between.append(m)
+            continue
         pose = est.atPose3(X(m.frame)) if est.exists(X(m.frame)) else None
         ground = tuple(
             ground_plane_of(r, est.atPose3(G(r)), None)
             for r in sorted(builder.regions)
             if est.exists(G(r))
         )
-        out.append(
-            FrameEstimate(
-                m.frame,
-                m.time,
-                None if pose is None else _pose_matrix(pose),
-                _object_states(m, builder, est, pose, cov),
-                ground,
-            )
+        fe = FrameEstimate(
+            m.frame,
+            m.time,
+            None if pose is None else _pose_matrix(pose),
+            _object_states(m, builder, est, pose, cov),
+            ground,
         )
-    return out
+        out.extend(emitter.key(fe))
+    return out + emitter.flush()

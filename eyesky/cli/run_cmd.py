@@ -10,6 +10,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("flight", help="flight folder holding flight.yaml")
     p.add_argument("--out", required=True, help="run output folder (created)")
     p.add_argument("--config", help="YAML overriding configs/default.yaml")
+    p.add_argument(
+        "--offline",
+        action="store_true",
+        help="solve the whole flight at once (batch LM) instead of the sliding window: "
+        "more accurate, outputs only at the end (measurements are written as they come)",
+    )
     p.set_defaults(func=run)
 
 
@@ -20,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = load_config(args.config)
     with frame_bar("run", disable=args.quiet) as bar:
-        result = run_flight(args.flight, args.out, config, progress=bar)
+        result = run_flight(args.flight, args.out, config, progress=bar, offline=args.offline)
     print(
         f"wrote {result.out_dir}: {result.frames_done}/{result.frames_total} frames, "
         f"{result.tracks} tracks, {result.fps:.1f} frames/s"

@@ -35,9 +35,11 @@ def _online(meas, cfg):
 WEAK = dataclasses.replace(EstimatorConfig(), birth_velocity_sigma=50.0)
 
 
-def test_exact_measurements_recover_the_truth(rng):
+@pytest.mark.parametrize("keyframe_interval_s", [0.0, 0.1])
+def test_exact_measurements_recover_the_truth(rng, keyframe_interval_s):
     meas, truth = world(rng, frames=60)
-    est, out = _online(meas, WEAK)
+    cfg = dataclasses.replace(WEAK, keyframe_interval_s=keyframe_interval_s)
+    est, out = _online(meas, cfg)
     assert [f.frame for f in out] == list(range(1, 61))  # every frame, once, in order
     obj, cam = _errors(out, truth)
     assert obj.max() < 0.01 and cam.max() < 0.01
@@ -45,7 +47,9 @@ def test_exact_measurements_recover_the_truth(rng):
     # Covariances are there and sane: metres-scale, positive definite.
     covs = [o.covariance for f in out for o in f.objects]
     assert all(c is not None and np.all(np.linalg.eigvalsh(c) > 0) for c in covs)
-    b_obj, _ = _errors(batch_estimate(CAMERA, meas, WEAK), truth)
+    batch = batch_estimate(CAMERA, meas, cfg)
+    assert [f.frame for f in batch] == list(range(1, 61))
+    b_obj, _ = _errors(batch, truth)
     assert b_obj.max() < 0.01
 
 
@@ -65,14 +69,14 @@ def test_solver_failure_recovers_and_the_run_goes_on(rng):
     est = Estimator(CAMERA, WEAK)
 
     class Flaky:
-        """The real smoother, but its 20th update throws as gtsam does on a bad system."""
+        """The real smoother, but its 8th update throws as gtsam does on a bad system."""
 
         def __init__(self, inner):
             self.inner, self.calls = inner, 0
 
         def update(self, *a):
             self.calls += 1
-            if self.calls == 20:
+            if self.calls == 8:
                 raise RuntimeError("Indeterminate linear system detected (injected)")
             return self.inner.update(*a)
 

@@ -95,3 +95,25 @@ def test_reoptimize_a_recorded_run_without_its_video(small_flight, tmp_path, cap
     (tmp_path / "re" / "measurements.jsonl").write_text("")
     assert main(["-q", "reoptimize", str(tmp_path / "re"), "--out", str(tmp_path / "x")]) == 1
     assert "holds no measurements" in capsys.readouterr().err
+
+
+def test_joint_online_and_offline_runs(small_flight, tmp_path, capsys):
+    cfg = tmp_path / "joint.yaml"
+    cfg.write_text("localizer:\n  method: joint\n")
+    reports = {}
+    for mode in ("online", "offline"):
+        out = tmp_path / mode
+        args = ["-q", "run", str(small_flight), "--out", str(out), "--config", str(cfg)]
+        assert main(args + (["--offline"] if mode == "offline" else [])) == 0
+        summary = read_json(out / "summary.json")
+        assert summary["status"] == "complete" and summary["frames_written"] == 45
+        assert summary["mode"] == ("offline (batch LM)" if mode == "offline" else "online")
+        assert len(read_tum(out / "camera.tum")) == 45  # every frame, keyframe or not
+        objs = read_objects(out / "objects.csv")
+        assert objs and all(np.isfinite(o.sigma).all() for o in objs)
+        reports[mode] = evaluate_run(out, small_flight)
+        assert reports[mode].localization.coverage[0] > 0.5
+    on, off = (reports[m].localization.absolute.overall.mean for m in ("online", "offline"))
+    assert on < 6.0 and off < 6.0
+    assert off <= on * 1.1  # batch over the whole flight is not worse than the window
+    assert "offline (batch LM)" in (tmp_path / "offline" / "summary.json").read_text()
