@@ -32,7 +32,6 @@ import numpy as np
 from eyesky.backend.estimator import (
     Estimator,
     FrameEstimate,
-    ObjectState,
     batch_estimate,
     batch_graph,
 )
@@ -40,6 +39,11 @@ from eyesky.backend.keys import G, P, Q, V, X
 from eyesky.backend.measurements import FrameMeasurements
 from eyesky.config import EstimatorConfig, PipelineConfig
 from eyesky.evaluation.localization import LocalizationResult, evaluate_localization
+from eyesky.evaluation.table2 import (
+    estimates_to_boxes,
+    estimates_to_trajectory,
+    per_frame_localize,
+)
 from eyesky.factors.ground_frame import plane_measurement
 from eyesky.io.detections import read_ground_truth, read_tracks
 from eyesky.io.flight import load_flight
@@ -51,46 +55,6 @@ from eyesky.sim.oracle import add_oracle_observations, cell_of, cell_plane, matc
 from eyesky.sim.terrain import Terrain
 
 BINS = ("overall", "near", "mid", "far")
-
-
-def _boxes(frames: list[FrameEstimate]) -> Boxes:
-    rows = [(f.frame, o.id, *o.ltwh, o.score, *o.world_p) for f in frames for o in f.objects]
-    a = np.array(rows, dtype=float).reshape(-1, 10)
-    return Boxes.from_arrays(
-        frame=a[:, 0], id=a[:, 1], ltwh=a[:, 2:6], score=a[:, 6], world=a[:, 7:10]
-    )
-
-
-def ground_est_baseline(camera, frames: list[FrameMeasurements]) -> list[FrameEstimate]:
-    """Per-frame back-projection through the last observed plane of each footpoint's cell."""
-    planes: dict[int, tuple[np.ndarray, float]] = {}  # region -> (world normal, offset d: n·x = d)
-    out = []
-    for m in frames:
-        if m.world_R_cam is None or m.baro_alt is None:
-            out.append(FrameEstimate(m.frame, m.time, None, ()))
-            continue
-        c = np.array([*(m.gps_enu[:2] if m.gps_enu is not None else (0.0, 0.0)), m.baro_alt])
-        R = m.world_R_cam
-        for g in m.ground:
-            n_w = R @ g.cam_n
-            planes[g.region] = (n_w, float(n_w @ c - g.height))
-        objs = []
-        for o in m.tracks:
-            n_w, d = planes.get(o.region, (np.array([0.0, 0.0, 1.0]), 0.0))
-            ray = np.array(
-                [(o.uv[0] - camera.cx) / camera.fx, (o.uv[1] - camera.cy) / camera.fy, 1.0]
-            )
-            r = R @ (ray / np.linalg.norm(ray))
-            den = float(n_w @ r)
-            s = (d - float(n_w @ c)) / den if den < -1e-3 else math.nan
-            p = c + s * r if s > 0 else np.full(3, math.nan)
-            objs.append(
-                ObjectState(o.id, o.category, p, None, np.full(3, math.nan), s, o.ltwh, o.score)
-            )
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, c
-        out.append(FrameEstimate(m.frame, m.time, T, tuple(objs)))
-    return out
 
 
 def crb_ratios(
@@ -167,15 +131,6 @@ def _cells(r: LocalizationResult, relative: bool = False) -> list[str]:
     ]
 
 
-def _trajectory(frames: list[FrameEstimate]) -> Trajectory:
-    poses = [f for f in frames if f.world_T_cam is not None]
-    return Trajectory.from_matrices(
-        [f.time for f in poses],
-        np.array([f.world_T_cam[:3, :3] for f in poses]),
-        np.array([f.world_T_cam[:3, 3] for f in poses]),
-    )
-
-
 def run_one(
     scene: str, seed: int, frames: int, work: Path, cfg: EstimatorConfig
 ) -> dict[str, object]:
@@ -199,18 +154,20 @@ def run_one(
     rows: dict[str, LocalizationResult] = {
         "Det+Flat_Ground_Asmp": score(read_tracks(run / "tracks.txt"), read_tum(run / "camera.tum"))
     }
-    per_frame = ground_est_baseline(fl.camera, meas)
-    rows["Det+Trk+Our_Ground_Est"] = score(_boxes(per_frame), _trajectory(per_frame))
+    per_frame = per_frame_localize(fl.camera, meas)
+    rows["Det+Trk+Our_Ground_Est"] = score(
+        estimates_to_boxes(per_frame), estimates_to_trajectory(per_frame)
+    )
     est = Estimator(fl.camera, cfg)
     online: list[FrameEstimate] = []
     for m in meas:
         online += est.add_frame(m)
     online += est.finish()
-    rows["Joint online"] = score(_boxes(online), _trajectory(online))
+    rows["Joint online"] = score(estimates_to_boxes(online), estimates_to_trajectory(online))
     tic = time.perf_counter()
     offline = batch_estimate(fl.camera, meas, cfg)
     batch_s = time.perf_counter() - tic
-    rows["Joint offline"] = score(_boxes(offline), _trajectory(offline))
+    rows["Joint offline"] = score(estimates_to_boxes(offline), estimates_to_trajectory(offline))
     upd = np.array(est.stats.update_s) * 1e3
     per_frame = np.array(est.stats.frame_s) * 1e3
     crb_on, crb_off, n_crb = crb_ratios(fl.camera, meas, cfg, flight, online, offline, gt, fps)

@@ -14,7 +14,17 @@ from collections.abc import Sequence
 from eyesky import __version__
 from eyesky.errors import EyeskyError
 
-SUBCOMMANDS = ("demo", "simulate", "run", "track", "eval", "reoptimize", "overlay", "view")
+SUBCOMMANDS = (
+    "demo",
+    "simulate",
+    "run",
+    "track",
+    "eval",
+    "reoptimize",
+    "overlay",
+    "view",
+    "bench",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
