@@ -4,7 +4,8 @@
     sim = simulate_flight("out/campus", scene="campus", seed=0, frames=300)
     # out/campus/flight.yaml, frames/, telemetry.tlog, detections.txt, gt/
 
-Scenes (``SCENES``): campus, grass, basketball (after Zhang et al., MM'19).
+Scenes (``SCENES``): campus, grass, basketball (after Zhang et al., MM'19); crowd (busier:
+30+ objects in view, for the speed figures).
 """
 
 from eyesky.sim.flight import SimulatedFlight, simulate_flight
