@@ -18,6 +18,8 @@ localizer:
 
 estimator:               # the joint estimator (localizer.method: joint)
   lag_s: 3.0             # sliding window [s]; a frame is written when it leaves the window
+  marginalize_every_s: 1.0  # variables older than lag_s leave in batches this often [s] (each
+                            #   batch re-eliminates most of the window; 0: at every update)
   keyframe_interval_s: 0.1  # states (camera, objects) every this many seconds, and at every
                             #   ground observation; frames between are interpolated. 0: every frame
   sigma_baro: 0.2        # barometer height noise [m]
@@ -51,13 +53,13 @@ estimator:               # the joint estimator (localizer.method: joint)
   vertical_q: 1.0            # vertical white-acceleration PSD floor [m^2/s^3] (the ground holds height)
   link_gate_m: 2.0           # a detection this far from its track's prediction [m] ...
   link_gate_range: 0.05      # ... or this fraction of its range starts a new object segment
-  relinearize_threshold: 0.1   # iSAM2 relinearisation threshold (cameras, objects, bias)
-  relinearize_threshold_ground: 0.05  # ... for ground frames (each touches all its objects)
-  relinearize_threshold_object: 0.1   # ... for object states [m, m/s]
+  relinearize_threshold: 0.1   # iSAM2 relinearisation threshold, every variable
   relinearize_skip: 1        # iSAM2: check for relinearisation every N updates
   partial_relinearization: true  # iSAM2: check only the variables an update touched
   factorization: CHOLESKY    # iSAM2 factorisation: CHOLESKY (fast) or QR (robust, slower)
   covariances: true          # write marginal covariances (sigma_* in objects.csv)
+  covariance_every_s: 0.5  # marginals computed this often [s] (one joint marginal of a frame's
+                           #   objects); frames between reuse each object's latest one
 
 output:
   summary_every: 30      # frames between rewrites of summary.json during a run

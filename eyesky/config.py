@@ -170,6 +170,7 @@ class EstimatorConfig:
     """The joint estimator (:mod:`eyesky.backend.estimator`): noise models and the window."""
 
     lag_s: float = 3.0
+    marginalize_every_s: float = 1.0
     keyframe_interval_s: float = 0.1
     sigma_baro: float = 0.2
     sigma_baro_bias: float = 0.3
@@ -199,12 +200,11 @@ class EstimatorConfig:
     link_gate_m: float = 2.0
     link_gate_range: float = 0.05
     relinearize_threshold: float = 0.1
-    relinearize_threshold_ground: float = 0.05
-    relinearize_threshold_object: float = 0.1
     relinearize_skip: int = 1
     partial_relinearization: bool = True
     factorization: Literal["QR", "CHOLESKY"] = "CHOLESKY"
     covariances: bool = True
+    covariance_every_s: float = 0.5
 
 
 @dataclass(frozen=True)

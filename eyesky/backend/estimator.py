@@ -517,6 +517,38 @@ def _interpolated(m: FrameMeasurements, a: FrameEstimate, b: FrameEstimate | Non
     return FrameEstimate(m.frame, m.time, pose, tuple(out), a.ground)
 
 
+class _LiveEstimate:
+    """The smoother's current estimate, read one variable at a time.
+
+    ``calculateEstimate()`` retracts every variable of the window (~13 ms with 30 objects in
+    view, more than the rest of an update but the solve); an update only reads the few it
+    links to and the frame it finalises.  Valid until the next update.
+    """
+
+    def __init__(self, smoother: gtsam.IncrementalFixedLagSmoother) -> None:
+        self._smoother = smoother
+        self._isam = smoother.getISAM2()
+        self._cache: dict[int, object] = {}
+
+    def exists(self, key: int) -> bool:
+        return bool(self._isam.valueExists(key))
+
+    def _get(self, key: int, read):
+        v = self._cache.get(key)
+        if v is None:
+            v = self._cache[key] = read(key)
+        return v
+
+    def atPose3(self, key: int) -> gtsam.Pose3:  # noqa: N802 - gtsam.Values' names
+        return self._get(key, self._smoother.calculateEstimatePose3)
+
+    def atPoint3(self, key: int) -> Array:  # noqa: N802
+        return self._get(key, self._smoother.calculateEstimatePoint3)
+
+    def atDouble(self, key: int) -> float:  # noqa: N802
+        return self._get(key, self._smoother.calculateEstimateDouble)
+
+
 class _Emitter:
     """Puts keyframe estimates and the frames between them out in frame order."""
 
@@ -555,29 +587,19 @@ class Estimator:
         self._est = gtsam.Values()
         self._pending: list[tuple[FrameMeasurements, bool]] = []  # (frame, is a keyframe)
         self._keyframer = Keyframer(self.cfg.keyframe_interval_s)
+        self._cov_time = -math.inf  # when the marginals were last computed (video time)
+        self._cov_cache: dict[int, Array] = {}  # track id -> its latest marginal covariance
+        self._ground_cov: Array | None = None
         self._emitter = _Emitter()
         self._history: list[FrameEstimate] = []
         self.stats = _Stats()
 
     def _new_smoother(self) -> gtsam.IncrementalFixedLagSmoother:
         params = gtsam.ISAM2Params()
-        t, tg = self.cfg.relinearize_threshold, self.cfg.relinearize_threshold_ground
-        to = self.cfg.relinearize_threshold_object
-        # Per variable kind: a ground frame touches every object on it, so relinearising it
-        # re-eliminates most of the tree; it moves little once seen, so it gets a coarser one.
-        # Object points tens of metres away barely change their projection's Jacobian over
-        # decimetres, so they get a coarse one too.
-        thresholds = gtsam.ISAM2ThresholdMap()
-        for kind, dim, value in (
-            ("x", 6, t),
-            ("g", 6, tg),
-            ("p", 3, to),
-            ("q", 3, to),
-            ("v", 3, to),
-            ("b", 1, t),
-        ):
-            thresholds.insert((kind, np.full(dim, value)))
-        params.setRelinearizeThreshold(thresholds)
+        # One threshold for every variable: gtsam 4.3's per-kind ISAM2ThresholdMap, set from
+        # Python, relinearised every variable at every update (measured: 2897 of 2897, even
+        # with thresholds of 10), which re-eliminated the whole window each time.
+        params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
         params.relinearizeSkip = self.cfg.relinearize_skip
         # Check only the variables the update touched (the rest keep their linearisation):
         # relinearising the whole window every frame was ~90 % of the update time.
@@ -585,7 +607,21 @@ class Estimator:
         # QR: VO (sub-mm) next to weak gauge priors (metres) is beyond Cholesky's precision.
         params.setFactorization(self.cfg.factorization)
 
-        return gtsam.IncrementalFixedLagSmoother(self.cfg.lag_s, params)
+        self._last_marginalized = -math.inf
+        return gtsam.IncrementalFixedLagSmoother(
+            self.cfg.lag_s + self.cfg.marginalize_every_s, params
+        )
+
+    def _set_lag(self, t: float) -> None:
+        """Marginalise in batches: an update that marginalises re-eliminates the tree between
+        the old variables and the root (most of the window), so the smoother's lag is held
+        ``marginalize_every_s`` longer and dropped to ``lag_s`` once that often."""
+        every = self.cfg.marginalize_every_s
+        if every <= 0.0 or t - self._last_marginalized >= every:
+            self._smoother.setSmootherLag(self.cfg.lag_s)
+            self._last_marginalized = t
+        else:
+            self._smoother.setSmootherLag(self.cfg.lag_s + every)
 
     def _alive(self, key: int) -> bool:
         return self._est.exists(key)
@@ -601,8 +637,9 @@ class Estimator:
             return []
         graph, new, stamps = self._builder.build(km, self._est, self._alive)
         try:
+            self._set_lag(km.time)
             self._smoother.update(graph, new, stamps)
-            self._est = self._smoother.calculateEstimate()
+            self._est = _LiveEstimate(self._smoother)
         except RuntimeError as e:
             logger.warning(
                 "frame %d: the solver failed (%s); re-initialising the window",
@@ -642,7 +679,7 @@ class Estimator:
         graph, new, stamps = self._builder.build(m, self._est, self._alive)
         try:
             self._smoother.update(graph, new, stamps)
-            self._est = self._smoother.calculateEstimate()
+            self._est = _LiveEstimate(self._smoother)
             self._pending.append((m, True))
         except RuntimeError as e:  # the frame itself is unusable: drop it, start clean next time
             logger.warning(
@@ -674,17 +711,37 @@ class Estimator:
 
     def _key_estimate(self, m: FrameMeasurements) -> FrameEstimate:
         pose = self._est.atPose3(X(m.frame)) if self._est.exists(X(m.frame)) else None
-        keys = [
-            P(self._builder.state_of[(m.frame, o.id)])
+        key_of = {
+            o.id: P(self._builder.state_of[(m.frame, o.id)])
             for o in m.tracks
             if (m.frame, o.id) in self._builder.state_of
-        ]
-        keys = [k for k in keys if self._est.exists(k)]
-        if self._est.exists(G(0)):
-            keys.append(G(0))
-        cov = self._covariances(keys)
+        }
+        key_of = {i: k for i, k in key_of.items() if self._est.exists(k)}
+        # Marginals every ``covariance_every_s`` (one joint marginal of the frame's objects and
+        # the take-off ground: a marginal costs about as much for one key as for thirty);
+        # keyframes between reuse each object's latest one; objects with none yet wait for
+        # the next, unless they are a quarter of the frame (then it is computed now).
+        missing = sum(i not in self._cov_cache for i in key_of)
+        due = m.time - self._cov_time >= self.cfg.covariance_every_s - 1e-6 or (
+            missing > 0 and missing >= 0.25 * len(key_of)
+        )
+        wanted = list(key_of.values()) if due else []
+        if due and self._est.exists(G(0)):
+            wanted.append(G(0))
+        cov = self._covariances(wanted)
+        if due:
+            self._cov_time = m.time
+            if G(0) in cov:
+                self._ground_cov = cov[G(0)]
+        for i, k in key_of.items():
+            if k in cov:
+                self._cov_cache[i] = cov[k]
+            elif i in self._cov_cache:
+                cov[k] = self._cov_cache[i]
+        if due:  # forget the objects that have left
+            self._cov_cache = {i: self._cov_cache[i] for i in key_of if i in self._cov_cache}
         ground = tuple(
-            ground_plane_of(r, self._est.atPose3(G(r)), cov.get(G(r)) if r == 0 else None)
+            ground_plane_of(r, self._est.atPose3(G(r)), self._ground_cov if r == 0 else None)
             for r in sorted(self._builder.regions)
             if self._est.exists(G(r))
         )
@@ -722,7 +779,7 @@ class Estimator:
             graph, new, stamps = self._builder.build(km, self._est, self._alive)
             try:
                 self._smoother.update(graph, new, stamps)
-                self._est = self._smoother.calculateEstimate()
+                self._est = _LiveEstimate(self._smoother)
                 self._pending[-1] = (self._pending[-1][0], True)
             except RuntimeError as e:  # it stays a frame between keyframes: extrapolated
                 logger.warning("frame %d: the solver failed (%s)", km.frame, _brief(e))

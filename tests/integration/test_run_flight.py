@@ -110,7 +110,10 @@ def test_joint_online_and_offline_runs(small_flight, tmp_path, capsys):
         assert summary["mode"] == ("offline (batch LM)" if mode == "offline" else "online")
         assert len(read_tum(out / "camera.tum")) == 45  # every frame, keyframe or not
         objs = read_objects(out / "objects.csv")
-        assert objs and all(np.isfinite(o.sigma).all() for o in objs)
+        with_sigma = np.mean([np.isfinite(o.sigma).all() for o in objs])
+        # Offline: every marginal. Online: marginals every covariance_every_s (0.5 s), so an
+        # object's first keyframes may have none yet.
+        assert objs and with_sigma >= (1.0 if mode == "offline" else 0.8)
         reports[mode] = evaluate_run(out, small_flight)
         assert reports[mode].localization.coverage[0] > 0.5
     on, off = (reports[m].localization.absolute.overall.mean for m in ("online", "offline"))

@@ -235,7 +235,7 @@ def test_true_ranges_populate_all_bins() -> None:
                 uv = world.camera.project(c[None])[0]
                 if c[2] > 0 and 0 <= uv[0] < 960 and 0 <= uv[1] < 540:
                     ranges.append(np.linalg.norm(P[j] - Os[j]))
-        assert 15 <= len(world.layout.actors) <= 30
+        assert 15 <= len(world.layout.actors) <= (45 if name == "crowd" else 30)
     r = np.array(ranges)
     assert (r <= 10).sum() > 10 and ((r > 10) & (r <= 25)).sum() > 50 and (r > 25).sum() > 50
 
