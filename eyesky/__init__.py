@@ -7,6 +7,17 @@ Usage::
     result = eyesky.run_flight("flight", "out")  # writes tracks, objects, camera
     report = eyesky.evaluate_run("out", "flight")  # against gt/
     print(report.to_markdown())
+
+The joint estimator on its own, fed one :class:`FrameMeasurements` per frame (telemetry,
+tracked boxes, optional VO and ground planes)::
+
+    est = eyesky.Estimator(camera)  # online: iSAM2 over a sliding window
+    for m in measurements:
+        for frame in est.add_frame(m):  # the frames that left the window, final
+            print(frame.frame, [(o.id, o.world_p, o.covariance) for o in frame.objects])
+    est.finish()
+    est.smoothed_tracks(), est.camera_trajectory()
+    eyesky.batch_estimate(camera, measurements)  # offline: the whole flight at once
 """
 
 from __future__ import annotations
@@ -20,7 +31,10 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 from eyesky.errors import EyeskyError  # noqa: E402
 
 __all__ = [
+    "Estimator",
     "EyeskyError",
+    "FrameMeasurements",
+    "batch_estimate",
     "__version__",
     "evaluate_run",
     "load_flight",
@@ -47,6 +61,14 @@ def __getattr__(name: str):  # lazy: importing eyesky stays cheap (no cv2/gtsam/
         from eyesky.reoptimize import reoptimize
 
         return reoptimize
+    if name in ("Estimator", "batch_estimate"):
+        from eyesky.backend import estimator
+
+        return getattr(estimator, name)
+    if name == "FrameMeasurements":
+        from eyesky.backend.measurements import FrameMeasurements
+
+        return FrameMeasurements
     if name == "evaluate_run":
         from eyesky.evaluation.run import evaluate_run
 
