@@ -1,6 +1,14 @@
 # eyesky pipeline configuration: every key, with its default.
 # A file given to `eyesky run --config FILE` only needs the keys it changes.
 
+frontend:                # images -> camera motion and ground planes (eyesky/frontend/)
+  vo: true               # semi-direct visual odometry (vo.py): relative poses for the estimator
+  vo_max_features: 250   # map points and depth seeds kept at most
+  ground: true           # ground planes under the objects from multi-view depth (ground.py;
+                         #   needs vo): GroundObservation per 12 m ground cell
+  ground_every: 5        # estimate the planes every this many frames (depth is the costly part)
+  ground_window: 30      # frames kept for the multi-view depth (the paper's N)
+
 tracker:                 # first-version IoU tracker (eyesky/tracking/iou.py)
   iou_threshold: 0.3     # min IoU between a track's predicted box and a detection; the paper
                          #   uses 0.3 for fast drone motion
@@ -57,6 +65,8 @@ estimator:               # the joint estimator (localizer.method: joint)
   relinearize_skip: 1        # iSAM2: check for relinearisation every N updates
   partial_relinearization: true  # iSAM2: check only the variables an update touched
   factorization: CHOLESKY    # iSAM2 factorisation: CHOLESKY (fast) or QR (robust, slower)
+  reuse_factor_slots: true  # iSAM2 reuses the slots of marginalised factors (memory constant
+                            #   in flight length; false: the factor list grows ~1 MB/min)
   covariances: true          # write marginal covariances (sigma_* in objects.csv)
   covariance_every_s: 0.5  # marginals computed this often [s] (one joint marginal of a frame's
                            #   objects); frames between reuse each object's latest one

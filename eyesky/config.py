@@ -203,6 +203,7 @@ class EstimatorConfig:
     relinearize_skip: int = 1
     partial_relinearization: bool = True
     factorization: Literal["QR", "CHOLESKY"] = "CHOLESKY"
+    reuse_factor_slots: bool = True
     covariances: bool = True
     covariance_every_s: float = 0.5
 
@@ -213,9 +214,25 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class FrontendConfig:
+    """The image frontend (:mod:`eyesky.frontend`): visual odometry and ground planes.
+
+    The few settings a user tunes; the rest are the modules' own defaults
+    (:class:`eyesky.frontend.vo.VoConfig`, :class:`eyesky.frontend.ground.GroundConfig`).
+    """
+
+    vo: bool = True
+    vo_max_features: int = 250
+    ground: bool = True
+    ground_every: int = 5
+    ground_window: int = 30
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     """Everything ``eyesky run`` needs beyond the flight itself."""
 
+    frontend: FrontendConfig = field(default_factory=FrontendConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     localizer: LocalizerConfig = field(default_factory=LocalizerConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)

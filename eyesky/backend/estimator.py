@@ -606,6 +606,9 @@ class Estimator:
         params.enablePartialRelinearizationCheck = self.cfg.partial_relinearization
         # QR: VO (sub-mm) next to weak gauge priors (metres) is beyond Cholesky's precision.
         params.setFactorization(self.cfg.factorization)
+        # Reuse the slots of marginalised factors: otherwise the factor list grows by every
+        # factor ever added (~1 MB a minute with 30 objects in view), though they are gone.
+        params.findUnusedFactorSlots = self.cfg.reuse_factor_slots
 
         self._last_marginalized = -math.inf
         return gtsam.IncrementalFixedLagSmoother(
