@@ -28,8 +28,13 @@ from eyesky.backend.estimator import (
     ObjectState,
     batch_estimate,
 )
-from eyesky.backend.measurements import FrameMeasurements, TrackObservation
-from eyesky.config import PipelineConfig, to_dict
+from eyesky.backend.measurements import (
+    FrameMeasurements,
+    GroundObservation,
+    RelativePose,
+    TrackObservation,
+)
+from eyesky.config import FrontendConfig, PipelineConfig, to_dict
 from eyesky.errors import EyeskyError
 from eyesky.frames import enu_to_geodetic
 from eyesky.frontend.flatground import CameraState, Mount, backproject_flat, camera_state
@@ -146,7 +151,15 @@ def run_flight(
     home = flight.telemetry.home
     dets_by_frame = flight.detections.by_frame()
     tracker = IouTracker(config.tracker)
-    timings = {"read_frames": 0.0, "tracking": 0.0, "localization": 0.0, "write": 0.0}
+    frontend = _Frontend(flight.camera, config.frontend)
+    timings = {
+        "read_frames": 0.0,
+        "vo": 0.0,
+        "ground": 0.0,
+        "tracking": 0.0,
+        "localization": 0.0,
+        "write": 0.0,
+    }
     load_s = time.perf_counter() - t_start
     track_ids: set[int] = set()
     done = 0
@@ -178,6 +191,9 @@ def run_flight(
             },
             "mode": "offline (batch LM)" if batch else "online",
             "components": {
+                "vo": "svo" if frontend.vo is not None else None,
+                "ground": "mvs-planes" if frontend.ground_est is not None else None,
+                "vo_frames_lost": frontend.lost,
                 "tracker": "iou",
                 "localizer": config.localizer.method,
                 "camera": "telemetry" if config.localizer.method == "flat" else "joint",
@@ -227,12 +243,28 @@ def run_flight(
             for k in range(1, n + 1):
                 i = k - 1
                 t0 = time.perf_counter()
-                frames.read(k)  # the image: checks every frame is there (VO will use it)
+                image = frames.read(k)
                 t1 = time.perf_counter()
-                tracks = tracker.update(dets_by_frame.get(k, Boxes.empty()))
-                t2 = time.perf_counter()
                 state = camera_state(tel.attitude[i], tel.baro_alt[i], tel.gps_enu[i, :2], mount)
+                vo_rel, vo_pose = frontend.track(image, float(video_t[i]), tel, i, state)
+                t_vo = time.perf_counter()
+                tracks = tracker.update(dets_by_frame.get(k, Boxes.empty()))
+                t_trk = time.perf_counter()
+                ground, regions = frontend.ground(image, vo_pose, tracks)
+                t2 = time.perf_counter()
+                timings["vo"] += t_vo - t1
+                timings["ground"] += t2 - t_trk
+                timings["tracking"] += t_trk - t_vo
                 m_k = _measurements(k, float(video_t[i]), tel, i, state, tracks, flight.camera)
+                m_k = dataclasses.replace(
+                    m_k,
+                    vo=vo_rel,
+                    ground=ground,
+                    tracks=tuple(
+                        dataclasses.replace(o, region=int(r))
+                        for o, r in zip(m_k.tracks, regions, strict=True)
+                    ),
+                )
                 writer.measurements(m_k.to_json())
                 if batch:
                     recorded.append(m_k)
@@ -266,7 +298,6 @@ def run_flight(
                 track_ids.update(int(x) for x in tracks.id)
                 t4 = time.perf_counter()
                 timings["read_frames"] += t1 - t0
-                timings["tracking"] += t2 - t1
                 timings["localization"] += t3 - t2
                 timings["write"] += t4 - t3
                 done = k
@@ -315,6 +346,65 @@ def run_flight(
     return RunResult(
         Path(out_dir), done, n, len(track_ids), {"load": load_s, **timings, "total": total}
     )
+
+
+class _Frontend:
+    """VO and ground planes from the images (``frontend.vo`` / ``frontend.ground``).
+
+    The VO's own world has ENU axes from the first attitude and its origin under the camera;
+    it is moved onto the telemetry's ENU (by the GPS position where VO starts) so the ground
+    cells (regions) are the world's.
+    """
+
+    def __init__(self, camera: Camera, config: FrontendConfig) -> None:
+        self.vo = None
+        self.ground_est = None
+        self.lost = 0
+        self._offset: np.ndarray | None = None
+        if config.vo:
+            from eyesky.frontend.vo import VisualOdometry, VoConfig
+
+            self.vo = VisualOdometry(
+                camera, dataclasses.replace(VoConfig(), max_features=config.vo_max_features)
+            )
+            if config.ground:
+                from eyesky.frontend.ground import GroundConfig, GroundEstimator
+
+                self.ground_est = GroundEstimator(
+                    camera,
+                    dataclasses.replace(
+                        GroundConfig(), every=config.ground_every, window=config.ground_window
+                    ),
+                )
+
+    def track(
+        self, image: np.ndarray, t: float, tel: _TelemetryAtFrames, i: int, state: CameraState
+    ) -> tuple[RelativePose | None, np.ndarray | None]:
+        """This frame's VO: (relative pose from the previous frame, world_T_cam in ENU)."""
+        if self.vo is None:
+            return None, None
+        baro = float(tel.baro_alt[i]) if np.isfinite(tel.baro_alt[i]) else None
+        vf = self.vo.track(image, t, state.world_R_cam if state.valid else None, baro)
+        if vf.status == "lost":
+            self.lost += 1
+        pose = vf.world_T_cam
+        if pose is None:
+            return vf.relative, None
+        if self._offset is None:
+            gps = tel.gps_enu[i]
+            xy = gps[:2] if np.all(np.isfinite(gps[:2])) else np.zeros(2)
+            self._offset = np.r_[xy - pose[:2, 3], 0.0]
+        pose = pose.copy()
+        pose[:3, 3] += self._offset
+        return vf.relative, pose
+
+    def ground(
+        self, image: np.ndarray, world_T_cam: np.ndarray | None, tracks: Boxes
+    ) -> tuple[tuple[GroundObservation, ...], np.ndarray]:
+        """Ground-plane observations (every ``ground_every`` frames) and each box's region."""
+        if self.ground_est is None:
+            return (), np.zeros(len(tracks), np.int64)
+        return self.ground_est.observe(image, world_T_cam, tracks)
 
 
 def write_estimate(writer: RunWriter, fe: FrameEstimate, home: GeoPoint | None) -> None:
