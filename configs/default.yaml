@@ -17,9 +17,10 @@ tracker:                 # first-version IoU tracker (eyesky/tracking/iou.py)
   min_score: 0.1         # detections scoring below this are ignored
 
 localizer:
-  method: flat           # flat: the paper's Det+Flat_Ground_Asmp back-projection
-                         #   (eyesky/frontend/flatground.py); joint: the GTSAM factor graph
-                         #   (eyesky/backend/estimator.py, experimental: see estimator below)
+  method: joint          # joint: the GTSAM factor graph (eyesky/backend/estimator.py): camera,
+                         #   ground planes and objects estimated together over a sliding window;
+                         #   flat: the paper's Det+Flat_Ground_Asmp back-projection
+                         #   (eyesky/frontend/flatground.py), frame by frame
   ground_height: 0.0     # height of the flat ground in the world frame [m] (z = 0 at take-off)
   max_range: 500.0       # footpoints whose ray meets the ground farther than this [m] get no 3D
   min_depression_deg: 1.0  # rays less than this below the horizon get no 3D estimate
@@ -41,6 +42,10 @@ estimator:               # the joint estimator (localizer.method: joint)
   telemetry_delta_trans: 0.1   # without VO: frame-to-frame GPS change noise [m]; GPS error
                                #   is slowly varying, so its changes are far better than its values
   telemetry_delta_vertical: 0.3  # ... and of the barometer, whose noise is white [m]
+  vo_gate_m: 1.0             # a VO step whose translation differs from the GPS/baro change by
+  vo_gate_rel: 0.5           #   more than vo_gate_m + vo_gate_rel * that change [m] ...
+  vo_gate_deg: 3.0           # ... or whose rotation differs from the attitude's by this [deg]
+                             #   is dropped (a VO that lost itself); telemetry bridges the step
   drone_max_speed: 15.0      # without VO and GPS: how fast the drone may move [m/s]
   drone_max_turn_rate: 1.5   # ... and turn [rad/s]
   footpoint_sigma_px: 2.0    # box bottom-centre noise [px], at least ...
@@ -49,6 +54,9 @@ estimator:               # the joint estimator (localizer.method: joint)
   on_ground_sigma: 0.1       # how far an object's ground point may be off its ground plane [m]
   ground_sigma_normal: 0.02  # default plane-observation normal noise [rad]
   ground_sigma_height: 0.1   # default plane-observation height noise [m]
+  ground_robust_k: 2.0       # Huber threshold on plane observations (whitened): a wrong plane
+                             #   must not drag the camera along a slope
+  ground_max_tilt_deg: 20.0  # plane observations steeper than this are dropped (a bad fit)
   gauge_sigma_heading: 0.01  # a ground frame's heading about its normal [rad]: a gauge, pinned
   gauge_sigma_along: 0.1     # ... and its position along the plane [m]: pinned firmly, which
                              #   keeps the system well conditioned and changes nothing observable

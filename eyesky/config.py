@@ -159,7 +159,7 @@ class LocalizerConfig:
     ``flat`` (the paper's ``Det+Flat_Ground_Asmp`` back-projection,
     :mod:`eyesky.frontend.flatground`, also the joint estimator's initial guess)."""
 
-    method: Literal["joint", "flat"] = "flat"
+    method: Literal["joint", "flat"] = "joint"
     ground_height: float = 0.0
     max_range: float = 500.0
     min_depression_deg: float = 1.0
@@ -182,6 +182,9 @@ class EstimatorConfig:
     telemetry_delta_rot: float = 0.01
     telemetry_delta_trans: float = 0.1
     telemetry_delta_vertical: float = 0.3
+    vo_gate_m: float = 1.0
+    vo_gate_rel: float = 0.5
+    vo_gate_deg: float = 3.0
     drone_max_speed: float = 15.0
     drone_max_turn_rate: float = 1.5
     footpoint_sigma_px: float = 2.0
@@ -190,6 +193,8 @@ class EstimatorConfig:
     on_ground_sigma: float = 0.1
     ground_sigma_normal: float = 0.02
     ground_sigma_height: float = 0.1
+    ground_robust_k: float = 2.0
+    ground_max_tilt_deg: float = 20.0
     gauge_sigma_heading: float = 0.01
     gauge_sigma_along: float = 0.1
     home_ground_sigma_tilt_deg: float = 0.05

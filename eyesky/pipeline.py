@@ -1,10 +1,12 @@
 """``eyesky run``: io -> frontend -> tracking -> localisation -> outputs, streamed frame by frame.
 
-This first version uses the simplest honest components — the IoU tracker
-(:mod:`eyesky.tracking.iou`) and the paper's ``Det+Flat_Ground_Asmp`` localiser
-(:mod:`eyesky.frontend.flatground`) — so that every later stage replaces one part and is
-measured against it.  Outputs are appended as each frame is done (a killed run keeps every
-frame already written) and ``summary.json`` records how far the run got.
+Per frame: the image -> semi-direct VO (:mod:`eyesky.frontend.vo`) -> tracking -> ground
+planes under the tracked boxes (:mod:`eyesky.frontend.ground`) -> the joint estimator
+(:mod:`eyesky.backend.estimator`, sliding-window iSAM2; ``--offline``: batch LM over the whole
+flight) -> outputs.  ``localizer.method: flat`` swaps the estimator for the paper's
+``Det+Flat_Ground_Asmp`` back-projection (:mod:`eyesky.frontend.flatground`).  Outputs are
+appended as each frame is final (a killed run keeps every frame already written) and
+``summary.json`` records how far the run got.
 """
 
 from __future__ import annotations
@@ -202,6 +204,7 @@ def run_flight(
             if estimator is None
             else {
                 "recoveries": estimator.stats.recoveries,
+                "vo_rejected": estimator.vo_rejected,
                 "update_ms_median": float(np.median(estimator.stats.update_s) * 1e3)
                 if estimator.stats.update_s
                 else None,

@@ -99,9 +99,11 @@ def make_ground_observation_factor(
     cam_T_ground_guess: gtsam.Pose3,
     sigma_normal: float = 0.02,
     sigma_height: float = 0.1,
+    robust_k: float | None = None,
 ) -> gtsam.BetweenFactorPose3:
     """Built-in ``BetweenFactorPose3``: camera ``pose_key`` sees ground ``ground_key`` as
-    (``cam_n``, ``height``) ± (``sigma_normal`` [rad], ``sigma_height`` [m]).
+    (``cam_n``, ``height``) ± (``sigma_normal`` [rad], ``sigma_height`` [m]); with
+    ``robust_k``, a Huber kernel at that many (whitened) sigmas.
 
     ``cam_T_ground_guess``: the current estimate of ``world_T_cam⁻¹ · world_T_ground`` (it
     supplies the three unmeasured numbers; their residual carries no weight).
@@ -113,9 +115,14 @@ def make_ground_observation_factor(
         raise ValueError("ground observation sigmas must be > 0 and the height finite")
     Z = plane_measurement(n, float(height), cam_T_ground_guess)
     W = np.diag([1.0 / sigma_normal, 1.0 / sigma_normal, 0.0, 0.0, 0.0, 1.0 / sigma_height])
-    return gtsam.BetweenFactorPose3(
-        pose_key, ground_key, Z, gtsam.noiseModel.Gaussian.SqrtInformation(W)
-    )
+    noise = gtsam.noiseModel.Gaussian.SqrtInformation(W)
+    if robust_k is not None:
+        if not robust_k > 0:
+            raise ValueError(f"robust_k must be > 0, got {robust_k}")
+        noise = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Huber.Create(robust_k), noise
+        )
+    return gtsam.BetweenFactorPose3(pose_key, ground_key, Z, noise)
 
 
 def make_on_ground_factors(

@@ -146,6 +146,9 @@ class _Builder:
         self.carry: dict[int, object] = {}  # key -> value to re-anchor after a restart
         self.prev_raw: gtsam.Pose3 | None = None
         self.prev_had_gps = False
+        self.prev_had_att = False
+        self.stats_vo_rejected = 0  # VO relative poses the telemetry contradicted
+        self.stats_ground_rejected = 0  # plane observations too steep to be ground
         self.stats_skipped = 0  # footpoints whose ray met no ground (no state made)
         self.stats_gated = 0  # detections too far from their track's prediction to link
 
@@ -178,16 +181,25 @@ class _Builder:
             R = prev_pose.rotation()
         else:
             R = gtsam.Rot3(np.diag([1.0, -1.0, -1.0]))  # nadir, no better guess
+        # VO against the telemetry: a VO that lost itself (a bad two-view start, a wrong
+        # match) reports a confident motion the attitude and GPS contradict; such a relative
+        # pose is dropped (the telemetry bridges the step), not fought by robust GPS.
+        vo = m.vo
+        if vo is not None and self.prev_raw is not None and m.world_R_cam is not None:
+            dR = self.prev_raw.rotation().between(R)
+            T_vo = gtsam.Pose3(vo.prev_T_cur)
+            ang = float(np.linalg.norm(gtsam.Rot3.Logmap(dR.between(T_vo.rotation()))))
+            if self.prev_had_att and ang > math.radians(cfg.vo_gate_deg):
+                vo = None
+                self.stats_vo_rejected += 1
         if m.gps_enu is not None:
             tr = np.array(
                 [m.gps_enu[0], m.gps_enu[1], m.baro_alt if m.baro_alt is not None else m.gps_enu[2]]
             )
         elif prev_pose is not None:
             tr = np.asarray(prev_pose.translation(), float).copy()
-            if m.vo is not None:
-                tr = np.asarray(
-                    prev_pose.compose(gtsam.Pose3(m.vo.prev_T_cur)).translation(), float
-                )
+            if vo is not None:
+                tr = np.asarray(prev_pose.compose(gtsam.Pose3(vo.prev_T_cur)).translation(), float)
             if m.baro_alt is not None:
                 tr[2] = m.baro_alt
         else:
@@ -197,16 +209,23 @@ class _Builder:
         delta_raw = None  # measured motion since the last frame, where telemetry has it all
         if self.prev_raw is not None and m.gps_enu is not None and self.prev_had_gps:
             delta_raw = self.prev_raw.between(X_raw)
+            if vo is not None:
+                moved = np.asarray(delta_raw.translation(), float)
+                off = np.linalg.norm(np.asarray(gtsam.Pose3(vo.prev_T_cur).translation()) - moved)
+                if off > cfg.vo_gate_m + cfg.vo_gate_rel * np.linalg.norm(moved):
+                    vo = None
+                    self.stats_vo_rejected += 1
         if prev_pose is not None:
             # Start from the previous *estimate* moved by the measured motion (VO, else the
             # change in raw telemetry): raw GPS is metres off the smoothed track, and that
             # offset would reach every new object state's initial guess.
-            if m.vo is not None:
-                X_init = prev_pose.compose(gtsam.Pose3(m.vo.prev_T_cur))
+            if vo is not None:
+                X_init = prev_pose.compose(gtsam.Pose3(vo.prev_T_cur))
             elif self.prev_raw is not None:
                 X_init = prev_pose.compose(self.prev_raw.between(X_raw))
         self.prev_raw = X_raw
         self.prev_had_gps = m.gps_enu is not None
+        self.prev_had_att = m.world_R_cam is not None
         new.insert(X(k), X_init)
         stamps[X(k)] = t
         if X(k) in self.carry:  # re-anchored after a solver failure
@@ -265,10 +284,10 @@ class _Builder:
                 )
             )
         if prev_pose is not None and dt is not None:
-            if m.vo is not None:
+            if vo is not None:
                 graph.add(
                     factors.make_vo_factor(
-                        X(self.prev[0]), X(k), gtsam.Pose3(m.vo.prev_T_cur), m.vo.covariance
+                        X(self.prev[0]), X(k), gtsam.Pose3(vo.prev_T_cur), vo.covariance
                     )
                 )
             elif delta_raw is not None:
@@ -306,7 +325,12 @@ class _Builder:
 
         # --- ground ------------------------------------------------------------------------
         obs_by_region: dict[int, list[GroundObservation]] = {}
+        max_tilt = math.cos(math.radians(cfg.ground_max_tilt_deg))
         for g in m.ground:
+            world_n = X_init.rotation().matrix() @ (g.cam_n / np.linalg.norm(g.cam_n))
+            if world_n[2] < max_tilt:  # steeper than any ground people stand on: a bad fit
+                self.stats_ground_rejected += 1
+                continue
             obs_by_region.setdefault(g.region, []).append(g)
         regions = set(obs_by_region) | {o.region for o in m.tracks}
         for r in sorted(regions):
@@ -323,7 +347,7 @@ class _Builder:
                         sh = float(np.sqrt(g.covariance[2, 2]))
                     graph.add(
                         factors.make_ground_observation_factor(
-                            X(k), G(r), g.cam_n, g.height, guess, sn, sh
+                            X(k), G(r), g.cam_n, g.height, guess, sn, sh, cfg.ground_robust_k
                         )
                     )
 
@@ -587,6 +611,7 @@ class Estimator:
         self._est = gtsam.Values()
         self._pending: list[tuple[FrameMeasurements, bool]] = []  # (frame, is a keyframe)
         self._keyframer = Keyframer(self.cfg.keyframe_interval_s)
+        self._vo_rejected_before = 0  # by builders before a restart
         self._cov_time = -math.inf  # when the marginals were last computed (video time)
         self._cov_cache: dict[int, Array] = {}  # track id -> its latest marginal covariance
         self._ground_cov: Array | None = None
@@ -625,6 +650,11 @@ class Estimator:
             self._last_marginalized = t
         else:
             self._smoother.setSmootherLag(self.cfg.lag_s + every)
+
+    @property
+    def vo_rejected(self) -> int:
+        """VO relative poses dropped because the telemetry contradicted them."""
+        return self._vo_rejected_before + self._builder.stats_vo_rejected
 
     def _alive(self, key: int) -> bool:
         return self._est.exists(key)
@@ -672,6 +702,7 @@ class Estimator:
         for r in self._builder.regions:
             if self._est.exists(G(r)):
                 carry[G(r)] = self._est.atPose3(G(r))
+        self._vo_rejected_before += self._builder.stats_vo_rejected
         builder = _Builder(self.camera, self.cfg)
         builder.next_state = self._builder.next_state
         builder.carry = carry
