@@ -32,12 +32,18 @@ def run_demo(
             flight, scene=scene, seed=seed, frames=frames, progress=lambda d, n: bar(d, n, {})
         )
     t1 = time.perf_counter()
+    config = load_config()
     with frame_bar("run", disable=quiet) as bar:
-        result = run_flight(flight, run, load_config(), progress=bar)
+        result = run_flight(flight, run, config, progress=bar)
     t2 = time.perf_counter()
     report = evaluate_run(run, flight)
     t3 = time.perf_counter()
-    text = report.to_markdown(f"demo ({scene}, seed {seed}, IoU tracker + flat ground)")
+    what = (
+        "IoU tracker, "
+        + ("VO + ground planes + " if config.frontend.vo else "")
+        + ("joint estimator" if config.localizer.method == "joint" else "flat ground")
+    )
+    text = report.to_markdown(f"demo ({scene}, seed {seed}, {what})")
     text += (
         f"\nsimulate {t1 - t0:.1f} s, run {t2 - t1:.1f} s ({result.fps:.0f} frames/s), "
         f"eval {t3 - t2:.1f} s\n"
