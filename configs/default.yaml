@@ -57,6 +57,9 @@ estimator:               # the joint estimator (localizer.method: joint)
   ground_robust_k: 2.0       # Huber threshold on plane observations (whitened): a wrong plane
                              #   must not drag the camera along a slope
   ground_max_tilt_deg: 20.0  # plane observations steeper than this are dropped (a bad fit)
+  ground_gate_deg: 5.0       # once a region has 3 plane observations, one whose normal is this
+  ground_gate_m: 0.5         #   far off the region's estimate [deg], or whose height is more than
+  ground_gate_rel: 0.03      #   ground_gate_m + ground_gate_rel * height off [m], is dropped
   gauge_sigma_heading: 0.01  # a ground frame's heading about its normal [rad]: a gauge, pinned
   gauge_sigma_along: 0.1     # ... and its position along the plane [m]: pinned firmly, which
                              #   keeps the system well conditioned and changes nothing observable

@@ -195,6 +195,9 @@ class EstimatorConfig:
     ground_sigma_height: float = 0.1
     ground_robust_k: float = 2.0
     ground_max_tilt_deg: float = 20.0
+    ground_gate_deg: float = 5.0
+    ground_gate_m: float = 0.5
+    ground_gate_rel: float = 0.03
     gauge_sigma_heading: float = 0.01
     gauge_sigma_along: float = 0.1
     home_ground_sigma_tilt_deg: float = 0.05

@@ -148,7 +148,8 @@ class _Builder:
         self.prev_had_gps = False
         self.prev_had_att = False
         self.stats_vo_rejected = 0  # VO relative poses the telemetry contradicted
-        self.stats_ground_rejected = 0  # plane observations too steep to be ground
+        self.stats_ground_rejected = 0  # plane observations too steep, or far off their region
+        self.region_obs: dict[int, int] = {}  # region -> plane observations accepted
         self.stats_skipped = 0  # footpoints whose ray met no ground (no state made)
         self.stats_gated = 0  # detections too far from their track's prediction to link
 
@@ -331,6 +332,19 @@ class _Builder:
             if world_n[2] < max_tilt:  # steeper than any ground people stand on: a bad fit
                 self.stats_ground_rejected += 1
                 continue
+            if self.region_obs.get(g.region, 0) >= 3 and alive(G(g.region)):
+                # A region seen a few times already: a plane far off its estimate is a bad fit
+                # (moving objects in the patch, no texture), not news about the ground.
+                Wr = est.atPose3(G(g.region))
+                n_est = Wr.rotation().matrix()[:, 2]
+                h_est = float(n_est @ (np.asarray(X_init.translation()) - Wr.translation()))
+                ang = math.degrees(math.acos(min(1.0, float(n_est @ world_n))))
+                if ang > cfg.ground_gate_deg or abs(g.height - h_est) > cfg.ground_gate_m + (
+                    cfg.ground_gate_rel * abs(h_est)
+                ):
+                    self.stats_ground_rejected += 1
+                    continue
+            self.region_obs[g.region] = self.region_obs.get(g.region, 0) + 1
             obs_by_region.setdefault(g.region, []).append(g)
         regions = set(obs_by_region) | {o.region for o in m.tracks}
         for r in sorted(regions):
