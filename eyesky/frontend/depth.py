@@ -21,11 +21,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from eyesky.frontend._depthfilter import Seeds, inverse_depth_tau2
 from eyesky.frontend._geometry import inv_T, transform
+from eyesky.frontend._image import patch_offsets, sample
 from eyesky.records import Array, Camera
 
 __all__ = ["DepthConfig", "DepthResult", "epipolar_search", "patch_depths", "zncc"]
@@ -69,23 +69,6 @@ def zncc(a: Array, b: Array) -> Array:
     return np.where(den > 1e-9, np.sum(a * b, axis=-1) / np.maximum(den, 1e-9), 0.0)
 
 
-def _offsets(size: int) -> Array:
-    o = np.arange(size, dtype=float) - (size - 1) / 2.0
-    ox, oy = np.meshgrid(o, o)
-    return np.c_[ox.ravel(), oy.ravel()]
-
-
-def _sample(img: np.ndarray, x: Array, y: Array) -> Array:
-    return cv2.remap(
-        img,
-        x.astype(np.float32),
-        y.astype(np.float32),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_CONSTANT,
-        borderValue=-1.0,
-    ).astype(float)
-
-
 def _scores(
     ref_patch: Array,
     other: np.ndarray,
@@ -103,7 +86,7 @@ def _scores(
     uv = camera.project(np.where(front[:, None], q, 1.0))
     x = uv[:, :1] + offs[:, 0]
     y = uv[:, 1:] + offs[:, 1]
-    patches = _sample(other, x, y)  # (N·S, P); -1 outside the image
+    patches = sample(other, x, y, outside=-1.0)  # (N·S, P); -1 outside the image
     sc = zncc(np.repeat(ref_patch, s, axis=0), patches)
     bad = ~front | np.any(patches < 0, axis=1)
     return np.where(bad, -1.0, sc).reshape(n, s)
@@ -126,9 +109,9 @@ def epipolar_search(
     """
     c = config or DepthConfig()
     n = len(uv)
-    offs = _offsets(c.patch)
+    offs = patch_offsets(c.patch)
     rays = camera.rays(uv)
-    ref_patch = _sample(ref, uv[:, :1] + offs[:, 0], uv[:, 1:] + offs[:, 1])
+    ref_patch = sample(ref, uv[:, :1] + offs[:, 0], uv[:, 1:] + offs[:, 1], outside=-1.0)
     rho_out = np.full(n, np.nan)
     var_out = np.full(n, np.nan)
     best_sc = np.full(n, -1.0)
@@ -202,8 +185,10 @@ def patch_depths(
     good &= seeds.inlier_ratio() >= 0.5
     rho = np.where(good, seeds.mu, np.nan)
     propagated = np.zeros(n, bool)
-    offs = _offsets(c.patch)
-    ref_patch = _sample(ref32, uv[:, :1] + offs[:, 0], uv[:, 1:] + offs[:, 1]) if n else None
+    offs = patch_offsets(c.patch)
+    ref_patch = (
+        sample(ref32, uv[:, :1] + offs[:, 0], uv[:, 1:] + offs[:, 1], outside=-1.0) if n else None
+    )
 
     def window_score(rho_try: Array) -> Array:
         """Mean ZNCC over the window of each pixel at the given inverse depths (N,)."""

@@ -62,6 +62,7 @@ from eyesky.frontend._geometry import (
     transform,
     triangulate_depth,
 )
+from eyesky.frontend._image import patch_offsets, sample
 from eyesky.records import Array, Camera
 
 logger = logging.getLogger(__name__)
@@ -162,24 +163,6 @@ def _pyramid(gray: np.ndarray, levels: int) -> list[np.ndarray]:
             break
         pyr.append(cv2.pyrDown(pyr[-1]))
     return pyr
-
-
-def _patch_offsets(size: int) -> Array:
-    """(size², 2) pixel offsets of a square patch centred on its point."""
-    o = np.arange(size, dtype=float) - (size - 1) / 2.0
-    ox, oy = np.meshgrid(o, o)
-    return np.c_[ox.ravel(), oy.ravel()]
-
-
-def _sample(img: np.ndarray, x: Array, y: Array) -> Array:
-    """Bilinear samples of ``img`` at float coordinates (any equal shapes)."""
-    return cv2.remap(
-        img,
-        x.astype(np.float32),
-        y.astype(np.float32),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    ).astype(float)
 
 
 def detect_features(
@@ -311,7 +294,7 @@ def sparse_image_alignment(
     and the number of patches used there.
     """
     T = cur_T_ref.copy()
-    offs = _patch_offsets(config.patch_size)
+    offs = patch_offsets(config.patch_size)
     half = config.patch_size / 2.0 + 1.0
     top = min(config.align_max_level, len(ref_pyr) - 1, len(cur_pyr) - 1)
     bottom = min(config.align_min_level, top)
@@ -329,9 +312,9 @@ def sparse_image_alignment(
             continue
         u, p = u[inside], ref_p[inside]
         px, py = u[:, :1] + offs[:, 0], u[:, 1:] + offs[:, 1]  # (N, P)
-        ref_patch = _sample(I_r, px, py)
-        gx = 0.5 * (_sample(I_r, px + 1, py) - _sample(I_r, px - 1, py))
-        gy = 0.5 * (_sample(I_r, px, py + 1) - _sample(I_r, px, py - 1))
+        ref_patch = sample(I_r, px, py)
+        gx = 0.5 * (sample(I_r, px + 1, py) - sample(I_r, px - 1, py))
+        gy = 0.5 * (sample(I_r, px, py + 1) - sample(I_r, px, py - 1))
         Ju = _proj_jac(p, camera.fx * s, camera.fy * s)  # (N, 2, 6)
         J = gx[..., None] * Ju[:, None, 0, :] + gy[..., None] * Ju[:, None, 1, :]  # (N, P, 6)
         J = J.reshape(-1, 6)
@@ -346,7 +329,7 @@ def sparse_image_alignment(
             ok &= uc[:, 1] < h - half
             if ok.sum() < 6:
                 break
-            cur_patch = _sample(I_c, uc[:, :1] + offs[:, 0], uc[:, 1:] + offs[:, 1])
+            cur_patch = sample(I_c, uc[:, :1] + offs[:, 0], uc[:, 1:] + offs[:, 1])
             r = cur_patch - ref_patch
             valid = np.repeat(ok, len(offs))
             rv = r.ravel()

@@ -13,6 +13,7 @@ Ranges camera -> object at the default 960×540, hfov 75°:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 
@@ -116,27 +117,20 @@ SCENES: dict[str, SceneParams] = {
         pedestrian_speed_mps=(0.8, 2.2),
         near_fraction=0.3,
     ),
-    # Not in the paper: the campus busier, 30+ objects in view, for the speed figures.
-    "crowd": SceneParams(
-        name="crowd",
-        altitude_m=25.0,
-        mount_pitch_deg=-45.0,
-        speed_mps=2.5,
-        turn_rate_deg_s=2.5,
-        home=(40.42737, -86.91410, 187.0),
-        n_pedestrians=30,
-        n_cars=5,
-        n_buses=1,
-        n_parked_cars=3,
-        n_buildings=2,
-        style="campus",
-        ramp_deg=(6.0, 10.0),
-        plateau_height_m=(1.0, 2.0),
-        plateau_half_m=(7.0, 11.0),
-        texture_res_m=0.06,
-        road=True,
-    ),
 }
+
+
+# Not in the paper: the campus busier, 30+ objects in view, for the speed figures.
+SCENES["crowd"] = dataclasses.replace(
+    SCENES["campus"],
+    name="crowd",
+    altitude_m=25.0,
+    mount_pitch_deg=-45.0,
+    speed_mps=2.5,
+    n_pedestrians=30,
+    n_cars=5,
+    n_parked_cars=3,
+)
 
 
 def get_scene(name: str) -> SceneParams:
