@@ -15,6 +15,7 @@ import dataclasses
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -152,7 +153,7 @@ def run_flight(
         )
     home = flight.telemetry.home
     dets_by_frame = flight.detections.by_frame()
-    tracker = IouTracker(config.tracker)
+    tracker = _Tracking(config, flight.detections, offline)
     frontend = _Frontend(flight.camera, config.frontend)
     timings = {
         "read_frames": 0.0,
@@ -196,7 +197,7 @@ def run_flight(
                 "vo": "svo" if frontend.vo is not None else None,
                 "ground": "mvs-planes" if frontend.ground_est is not None else None,
                 "vo_frames_lost": frontend.lost,
-                "tracker": "iou",
+                "tracker": tracker.name,
                 "localizer": config.localizer.method,
                 "camera": "telemetry" if config.localizer.method == "flat" else "joint",
             },
@@ -239,6 +240,64 @@ def run_flight(
         written = fe.frame
 
     ground_latest: list[GroundPlane] = []
+    held: deque[_FrameContext] = deque()  # frames read whose tracks are not final yet
+
+    def localize(ctx: _FrameContext, tracks: Boxes) -> None:
+        """A frame whose tracks are final: its measurements, estimate and outputs."""
+        k, i, state = ctx.frame, ctx.frame - 1, ctx.state
+        t2 = time.perf_counter()
+        regions = frontend.regions(ctx.vo_pose, tracks)
+        m_k = _measurements(k, float(video_t[i]), tel, i, state, tracks, flight.camera)
+        m_k = dataclasses.replace(
+            m_k,
+            vo=ctx.vo,
+            ground=ctx.ground,
+            tracks=tuple(
+                dataclasses.replace(o, region=int(r))
+                for o, r in zip(m_k.tracks, regions, strict=True)
+            ),
+        )
+        writer.measurements(m_k.to_json())
+        if batch:
+            recorded.append(m_k)
+            finals = []
+        elif estimator is None:
+            world, rng = backproject_flat(
+                flight.camera, state, tracks.bottom_centre, config.localizer
+            )
+            states = tuple(
+                ObjectState(
+                    int(tracks.id[j]),
+                    category_name(tracks.category[j]),
+                    world[j],
+                    None,
+                    np.full(3, np.nan),
+                    float(rng[j]),
+                    tracks.ltwh[j],
+                    float(tracks.score[j]),
+                )
+                for j in range(len(tracks))
+            )
+            pose = np.eye(4) if state.valid else None
+            if pose is not None:
+                pose[:3, :3], pose[:3, 3] = state.world_R_cam, state.world_p_cam
+            finals = [FrameEstimate(k, float(video_t[i]), pose, states)]
+        else:
+            finals = estimator.add_frame(m_k)
+        t3 = time.perf_counter()
+        for fe in finals:
+            write(fe)
+        track_ids.update(int(x) for x in tracks.id)
+        timings["localization"] += t3 - t2
+        timings["write"] += time.perf_counter() - t3
+
+    def release(final: list[tuple[int, Boxes]]) -> None:
+        for frame, tracks in final:
+            ctx = held.popleft()
+            if ctx.frame != frame:  # the tracker's frames are ours, in order
+                raise RuntimeError(f"tracker returned frame {frame}, expected {ctx.frame}")
+            localize(ctx, tracks)
+
     with RunWriter(out_dir) as writer:
         writer.ground(ground_json(config, video_t, ground_latest))
         writer.summary(summary())
@@ -251,63 +310,24 @@ def run_flight(
                 state = camera_state(tel.attitude[i], tel.baro_alt[i], tel.gps_enu[i, :2], mount)
                 vo_rel, vo_pose = frontend.track(image, float(video_t[i]), tel, i, state)
                 t_vo = time.perf_counter()
-                tracks = tracker.update(dets_by_frame.get(k, Boxes.empty()))
+                dets = dets_by_frame.get(k, Boxes.empty())
+                # The ground under the detections (tracks may come frames later).
+                ground = frontend.ground(image, vo_pose, dets)
+                t_gr = time.perf_counter()
+                held.append(_FrameContext(k, state, vo_rel, vo_pose, ground))
+                final = tracker.step(dets, image)
                 t_trk = time.perf_counter()
-                ground, regions = frontend.ground(image, vo_pose, tracks)
-                t2 = time.perf_counter()
-                timings["vo"] += t_vo - t1
-                timings["ground"] += t2 - t_trk
-                timings["tracking"] += t_trk - t_vo
-                m_k = _measurements(k, float(video_t[i]), tel, i, state, tracks, flight.camera)
-                m_k = dataclasses.replace(
-                    m_k,
-                    vo=vo_rel,
-                    ground=ground,
-                    tracks=tuple(
-                        dataclasses.replace(o, region=int(r))
-                        for o, r in zip(m_k.tracks, regions, strict=True)
-                    ),
-                )
-                writer.measurements(m_k.to_json())
-                if batch:
-                    recorded.append(m_k)
-                    finals = []
-                elif estimator is None:
-                    world, rng = backproject_flat(
-                        flight.camera, state, tracks.bottom_centre, config.localizer
-                    )
-                    states = tuple(
-                        ObjectState(
-                            int(tracks.id[j]),
-                            category_name(tracks.category[j]),
-                            world[j],
-                            None,
-                            np.full(3, np.nan),
-                            float(rng[j]),
-                            tracks.ltwh[j],
-                            float(tracks.score[j]),
-                        )
-                        for j in range(len(tracks))
-                    )
-                    pose = np.eye(4) if state.valid else None
-                    if pose is not None:
-                        pose[:3, :3], pose[:3, 3] = state.world_R_cam, state.world_p_cam
-                    finals = [FrameEstimate(k, float(video_t[i]), pose, states)]
-                else:
-                    finals = estimator.add_frame(m_k)
-                t3 = time.perf_counter()
-                for fe in finals:
-                    write(fe)
-                track_ids.update(int(x) for x in tracks.id)
-                t4 = time.perf_counter()
                 timings["read_frames"] += t1 - t0
-                timings["localization"] += t3 - t2
-                timings["write"] += t4 - t3
+                timings["vo"] += t_vo - t1
+                timings["ground"] += t_gr - t_vo
+                timings["tracking"] += t_trk - t_gr
+                release(final)
                 done = k
                 if progress is not None:
-                    progress(k, n, {"objects": len(tracks)})
+                    progress(k, n, {"objects": len(dets)})
                 if k % config.output.summary_every == 0:
                     writer.summary(summary())
+            release(tracker.finish())
             if estimator is not None:
                 t2 = time.perf_counter()
                 finals = estimator.finish()
@@ -331,6 +351,11 @@ def run_flight(
                 error += "; its measurements are kept: `eyesky reoptimize` solves them"
             raise
         finally:
+            if status != "complete" and held:
+                try:  # the frames read before the failure: their tracks, as they stand
+                    release(tracker.finish())
+                except Exception:  # noqa: BLE001 - never lose the error that stopped us
+                    logger.exception("could not finish the frames held by the tracker")
             if estimator is not None and status != "complete":
                 try:  # what the window holds is estimated already: keep it
                     for fe in estimator.finish():
@@ -349,6 +374,38 @@ def run_flight(
     return RunResult(
         Path(out_dir), done, n, len(track_ids), {"load": load_s, **timings, "total": total}
     )
+
+
+@dataclass(frozen=True)
+class _FrameContext:
+    """What a frame measured before its tracks are final."""
+
+    frame: int
+    state: CameraState
+    vo: RelativePose | None
+    vo_pose: np.ndarray | None
+    ground: tuple[GroundObservation, ...]
+
+
+class _Tracking:
+    """The tracker as the pipeline drives it: ``step(detections, image)`` returns the frames
+    whose tracks became final, as ``[(frame, tracks)]`` in frame order, ``finish()`` the rest.
+
+    The IoU tracker answers each frame at once.
+    """
+
+    name = "iou"
+
+    def __init__(self, config: PipelineConfig, detections: Boxes, offline: bool) -> None:
+        self._iou = IouTracker(config.tracker)
+        self._k = 0
+
+    def step(self, dets: Boxes, image: np.ndarray | None) -> list[tuple[int, Boxes]]:
+        self._k += 1
+        return [(self._k, self._iou.update(dets))]
+
+    def finish(self) -> list[tuple[int, Boxes]]:
+        return []
 
 
 class _Frontend:
@@ -402,12 +459,18 @@ class _Frontend:
         return vf.relative, pose
 
     def ground(
-        self, image: np.ndarray, world_T_cam: np.ndarray | None, tracks: Boxes
-    ) -> tuple[tuple[GroundObservation, ...], np.ndarray]:
-        """Ground-plane observations (every ``ground_every`` frames) and each box's region."""
+        self, image: np.ndarray, world_T_cam: np.ndarray | None, boxes: Boxes
+    ) -> tuple[GroundObservation, ...]:
+        """Ground-plane observations under ``boxes`` (every ``ground_every`` frames)."""
         if self.ground_est is None:
-            return (), np.zeros(len(tracks), np.int64)
-        return self.ground_est.observe(image, world_T_cam, tracks)
+            return ()
+        return self.ground_est.observe(image, world_T_cam, boxes)[0]
+
+    def regions(self, world_T_cam: np.ndarray | None, boxes: Boxes) -> np.ndarray:
+        """The ground region (cell) under each box; 0 (the take-off ground) without a pose."""
+        if self.ground_est is None or world_T_cam is None or len(boxes) == 0:
+            return np.zeros(len(boxes), np.int64)
+        return np.asarray(self.ground_est.regions(world_T_cam, boxes), np.int64)
 
 
 def write_estimate(writer: RunWriter, fe: FrameEstimate, home: GeoPoint | None) -> None:
