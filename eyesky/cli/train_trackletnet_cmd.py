@@ -1,0 +1,51 @@
+"""``eyesky train-trackletnet [--out PATH] [--seed 0] [--epochs 8]``: train TrackletNet.
+
+Pairs from the MDMT ground truth (all sequences but the benchmark's held-out ones) and any
+``--gt`` files (e.g. simulated flights' ``gt/gt.txt``); same seed, same weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "train-trackletnet",
+        help="train TrackletNet (TNT's pair likelihood) on real drone trajectories (CPU, minutes)",
+    )
+    p.add_argument("--out", help="weights file to write (default: the package's shipped file)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--epochs", type=int, default=8)
+    p.add_argument(
+        "--realisations", type=int, default=1, help="seeded detector-fault draws per sequence"
+    )
+    p.add_argument(
+        "--sequences", nargs="*", help="MDMT sequence names (default: all but the held-out ones)"
+    )
+    p.add_argument("--gt", nargs="*", default=[], help="extra MOTChallenge ground-truth files")
+    p.add_argument("--max-steps", type=int, help="stop after this many optimiser steps")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from eyesky.tracking.trackletnet import WEIGHTS
+    from eyesky.tracking.train import HELD_OUT, train_trackletnet
+
+    out = args.out or WEIGHTS
+    res = train_trackletnet(
+        out=out,
+        seed=args.seed,
+        epochs=args.epochs,
+        sequences=args.sequences,
+        extra_gt=args.gt,
+        realisations=args.realisations,
+        max_steps=args.max_steps,
+    )
+    print(
+        f"wrote {out}: {res.pairs} training pairs ({res.positives} positive), "
+        f"validation accuracy {100 * res.val_accuracy:.1f} %, final loss "
+        f"{res.losses[-1] if res.losses else float('nan'):.4f}, {res.seconds:.0f} s; "
+        f"held out: {' '.join(HELD_OUT)}"
+    )
+    return 0
