@@ -13,6 +13,10 @@ $(STAMP): pyproject.toml Makefile
 	# trackeval 1.3.0 declares opencv-python (the GUI build), which would overwrite the
 	# headless cv2 we pin; it only imports cv2 for segmentation metrics, so skip its deps.
 	$(BIN)/pip install --quiet --no-deps trackeval==1.3.0
+	# The tracking benchmark's baselines (ByteTrack, OC-SORT): trackers pulls supervision,
+	# which declares opencv-python too; their pure-Python needs are listed one by one.
+	$(BIN)/pip install --quiet --no-deps trackers==2.6.1 supervision==0.31.3 pydeprecate==0.13.0 \
+		rich==15.0.0 markdown-it-py==4.3.0 mdurl==0.1.2 defusedxml==0.7.1
 	touch $(STAMP)
 
 env: $(STAMP)

@@ -9,12 +9,43 @@ frontend:                # images -> camera motion and ground planes (eyesky/fro
   ground_every: 5        # estimate the planes every this many frames (depth is the costly part)
   ground_window: 30      # frames kept for the multi-view depth (the paper's N)
 
-tracker:                 # first-version IoU tracker (eyesky/tracking/iou.py)
+tracker:
+  method: tnt            # tnt: the TrackletNet Tracker (eyesky/tracking/tnt.py, settings under
+                         #   tnt: below); iou: the first-version IoU tracker (iou.py, these keys)
   iou_threshold: 0.3     # min IoU between a track's predicted box and a detection; the paper
                          #   uses 0.3 for fast drone motion
   max_age: 15            # frames a track survives without a matching detection
   min_hits: 3            # matched frames before a track is reported
   min_score: 0.1         # detections scoring below this are ignored
+
+tnt:                     # the TrackletNet Tracker (paper Sec. 3.1): tracklets -> TrackletNet
+                         #   connectivity -> clustering; online over a sliding window
+  iou_threshold: 0.3     # tracklets: min motion-compensated IoU between adjacent frames (paper)
+  ambiguity: 0.1         # ... a detection whose two best IoUs are closer than this is not
+                         #   linked (split when in doubt)
+  max_hist_distance: 0.45  # ... nor one whose colour histogram differs more (with images)
+  min_score: 0.1         # detections scoring below this are ignored
+  max_gap: 60            # clustering: tracklets further apart than this [frames] are not joined
+  gate_base: 1.5         # ... nor ones whose motion-compensated boxes are further apart than
+  gate_rate: 0.2         #   gate_base + gate_rate * gap box sizes
+  link_p0: 0.5           # TrackletNet probability at which joining two tracklets is cost-neutral
+  lam: 0.3               # weight of non-consecutive tracklet pairs in a cluster's cost
+  max_passes: 2          # local-search sweeps (merge/split/switch/break) after the chain cover
+  max_per_tracklet: 0    # candidate edges per tracklet (0: all)
+  min_length: 5          # tracks with fewer detections are dropped
+  min_mean_score: 0.3    # ... and tracks whose mean score is lower
+  interpolate: true      # fill a track's gaps (missed detections) by interpolation
+  low_score: 0.2         # box smoothing (paper Eq. 12): detections scoring below this ...
+  smooth_k: 5            # ... take the mean box size of the past k frames
+  appearance_weight: 4.0 # cost weight of the colour-histogram distance (with images)
+  appearance_ref: 0.3    # histogram distance that is cost-neutral
+  world_max_speed: 15.0  # with 3D positions: joins implying a faster object [m/s] are vetoed
+  fps: 30.0              # frame rate for the speed veto (eyesky run uses the flight's)
+  world_penalty: 20.0    # cost of such a join
+  window: 96             # online: frames clustered together ...
+  lag: 32                # ... a frame's tracks are final this many frames after it
+  step: 16               # ... the window is clustered again every this many frames
+  weights: null          # TrackletNet weights (a state_dict .pt); null: the shipped ones
 
 localizer:
   method: joint          # joint: the GTSAM factor graph (eyesky/backend/estimator.py): camera,

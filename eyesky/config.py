@@ -14,11 +14,15 @@ import typing
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
+from typing import TYPE_CHECKING, Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
 import yaml
 
 from eyesky.errors import ConfigError
+
+if TYPE_CHECKING:
+    from eyesky.tracking.clustering import ClusterConfig
+    from eyesky.tracking.tracklets import TrackletConfig
 
 T = TypeVar("T")
 
@@ -112,7 +116,10 @@ def from_dict(cls: type[T], data: Any, where: str | Path, prefix: str = "") -> T
             kwargs[name] = _convert(data[name], hints[name], key, where)
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ConfigError(where, f"missing required key '{key}' ({_type_name(hints[name])})")
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except ValueError as e:  # a check across keys (__post_init__)
+        raise ConfigError(where, f"{prefix or '<top>'}: {e}") from None
 
 
 def to_dict(obj: Any) -> Any:
@@ -145,12 +152,90 @@ def load_yaml(path: str | Path) -> Any:
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """The first-version IoU tracker (:mod:`eyesky.tracking.iou`)."""
+    """Which tracker ``eyesky run`` uses (``tnt``: :class:`TntConfig`), and the settings of the
+    IoU tracker (:mod:`eyesky.tracking.iou`)."""
 
+    method: Literal["tnt", "iou"] = "tnt"
     iou_threshold: float = 0.3
     max_age: int = 15
     min_hits: int = 3
     min_score: float = 0.1
+
+
+@dataclass(frozen=True)
+class TntConfig:
+    """TNT's settings.  Defaults: the paper's where it gives one (IoU 0.3, Eq. 12 at 0.2);
+    ``link_p0``, ``gate_*`` and ``max_passes`` checked on MDMT training sequences (26-2, 48-2,
+    52-1, 61-2, 71-1), ``max_gap`` on the simulated flights' 1.5 s occlusions; the appearance
+    weights are a guess, not tuned (MDMT has no images).
+
+    Tracklets: ``iou_threshold`` (paper 0.3), ``ambiguity``, ``max_hist_distance``,
+    ``min_score`` (see :class:`TrackletConfig`).  Edges: ``max_gap`` [frames], ``gate_base``,
+    ``gate_rate`` (see :class:`ClusterConfig`), ``link_p0`` (TrackletNet probability at which
+    an edge is cost-neutral), ``lam`` (weight of non-consecutive pairs in a cluster),
+    ``max_passes`` (local-search sweeps; 0: the exact chain cover alone),
+    ``max_per_tracklet`` (edges per tracklet, see :class:`ClusterConfig`).
+    Tracks: ``min_length`` (detections; fewer: dropped), ``min_mean_score`` (lower: dropped),
+    ``interpolate`` (fill gaps), ``low_score`` / ``smooth_k`` (Eq. 12).  Cues:
+    ``appearance_weight``, ``appearance_ref``, ``world_max_speed`` [m/s], ``fps``,
+    ``world_penalty``.  Online: ``window``, ``lag``, ``step`` [frames].  ``weights``:
+    TrackletNet state_dict (None: the shipped one).
+    """
+
+    iou_threshold: float = 0.3
+    ambiguity: float = 0.1
+    max_hist_distance: float = 0.45
+    min_score: float = 0.1
+    max_gap: int = 60
+    gate_base: float = 1.5
+    gate_rate: float = 0.2
+    link_p0: float = 0.5
+    lam: float = 0.3
+    max_passes: int = 2
+    max_per_tracklet: int = 0
+    min_length: int = 5
+    min_mean_score: float = 0.3
+    interpolate: bool = True
+    low_score: float = 0.2
+    smooth_k: int = 5
+    appearance_weight: float = 4.0
+    appearance_ref: float = 0.3
+    world_max_speed: float = 15.0
+    fps: float = 30.0
+    world_penalty: float = 20.0
+    window: int = 96
+    lag: int = 32
+    step: int = 16
+    weights: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.lag < 0 or self.step < 1 or self.lag + self.step > self.window:
+            raise ValueError(
+                f"TntConfig needs lag >= 0, step >= 1, lag + step <= window; got lag={self.lag}, "
+                f"step={self.step}, window={self.window}"
+            )
+
+    @property
+    def tracklets(self) -> TrackletConfig:
+        from eyesky.tracking.tracklets import TrackletConfig
+
+        return TrackletConfig(
+            self.iou_threshold, self.ambiguity, self.max_hist_distance, self.min_score
+        )
+
+    @property
+    def cluster(self) -> ClusterConfig:
+        from eyesky.tracking.clustering import ClusterConfig
+
+        return ClusterConfig(
+            self.max_gap,
+            self.gate_base,
+            self.gate_rate,
+            self.link_p0,
+            self.lam,
+            self.max_passes,
+            self.max_per_tracklet,
+        )
 
 
 @dataclass(frozen=True)
@@ -242,6 +327,7 @@ class PipelineConfig:
 
     frontend: FrontendConfig = field(default_factory=FrontendConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    tnt: TntConfig = field(default_factory=TntConfig)
     localizer: LocalizerConfig = field(default_factory=LocalizerConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     output: OutputConfig = field(default_factory=OutputConfig)

@@ -39,7 +39,8 @@ def run_demo(
     report = evaluate_run(run, flight)
     t3 = time.perf_counter()
     what = (
-        "IoU tracker, "
+        {"tnt": "TNT", "iou": "IoU"}[config.tracker.method]
+        + " tracker, "
         + ("VO + ground planes + " if config.frontend.vo else "")
         + ("joint estimator" if config.localizer.method == "joint" else "flat ground")
     )

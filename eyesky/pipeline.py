@@ -153,7 +153,7 @@ def run_flight(
         )
     home = flight.telemetry.home
     dets_by_frame = flight.detections.by_frame()
-    tracker = _Tracking(config, flight.detections, offline)
+    tracker = _Tracking(config, flight.detections, offline, frames.fps)
     frontend = _Frontend(flight.camera, config.frontend)
     timings = {
         "read_frames": 0.0,
@@ -391,21 +391,50 @@ class _Tracking:
     """The tracker as the pipeline drives it: ``step(detections, image)`` returns the frames
     whose tracks became final, as ``[(frame, tracks)]`` in frame order, ``finish()`` the rest.
 
-    The IoU tracker answers each frame at once.
+    ``iou``: every frame at once.  ``tnt`` online: frame k - ``tnt.lag`` at frame k (TNT
+    clusters a sliding window; its boxes are never revised).  ``tnt`` offline: the whole
+    flight clustered at once before the first frame (no images: geometry cues only).
     """
 
-    name = "iou"
-
-    def __init__(self, config: PipelineConfig, detections: Boxes, offline: bool) -> None:
-        self._iou = IouTracker(config.tracker)
+    def __init__(
+        self, config: PipelineConfig, detections: Boxes, offline: bool, fps: float
+    ) -> None:
+        self.name = config.tracker.method
         self._k = 0
+        self._iou = None
+        self._tnt = None
+        self._done: dict[int, Boxes] | None = None
+        if self.name == "iou":
+            self._iou = IouTracker(config.tracker)
+            return
+        cfg = dataclasses.replace(config.tnt, fps=fps)
+        if offline:
+            from eyesky.tracking.tnt import tnt_track
+
+            self.name = "tnt-offline"
+            self._done = tnt_track(detections, None, cfg).by_frame()
+        else:
+            from eyesky.tracking.tnt import TntTracker
+
+            self._tnt = TntTracker(cfg)
 
     def step(self, dets: Boxes, image: np.ndarray | None) -> list[tuple[int, Boxes]]:
         self._k += 1
-        return [(self._k, self._iou.update(dets))]
+        if self._iou is not None:
+            return [(self._k, self._iou.update(dets))]
+        if self._done is not None:
+            return [(self._k, self._done.get(self._k, Boxes.empty()))]
+        assert self._tnt is not None
+        out = self._tnt.update(dets, image)
+        e = self._k - self._tnt.config.lag
+        return [(e, out)] if e >= 1 else []
 
     def finish(self) -> list[tuple[int, Boxes]]:
-        return []
+        if self._tnt is None:
+            return []
+        start = max(1, self._k - self._tnt.config.lag + 1)
+        rest = self._tnt.flush().by_frame()
+        return [(j, rest.get(j, Boxes.empty())) for j in range(start, self._k + 1)]
 
 
 class _Frontend:

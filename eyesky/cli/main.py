@@ -24,6 +24,7 @@ SUBCOMMANDS = (
     "overlay",
     "view",
     "bench",
+    "train_trackletnet",
 )
 
 

@@ -1,4 +1,5 @@
-"""``eyesky track DETECTIONS --out TRACKS [--format mot|visdrone]``: 2D tracking alone."""
+"""``eyesky track DETECTIONS --out TRACKS [--format mot|visdrone] [--frames VIDEO_OR_DIR]``:
+2D tracking alone (TNT by default; ``tracker.method: iou`` in ``--config`` for the IoU one)."""
 
 from __future__ import annotations
 
@@ -12,18 +13,40 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("detections", help="detection file (MOTChallenge or VisDrone-MOT)")
     p.add_argument("--out", required=True, help="tracks file to write")
     p.add_argument("--format", default="mot", choices=("mot", "visdrone"))
-    p.add_argument("--config", help="YAML overriding configs/default.yaml (tracker keys)")
+    p.add_argument(
+        "--frames",
+        help="the video or image folder the detections were made on: appearance cues and "
+        "image-based camera-motion compensation (optional)",
+    )
+    p.add_argument("--fps", type=float, help="frame rate (default: the video's, else 30)")
+    p.add_argument("--config", help="YAML overriding configs/default.yaml (tracker, tnt keys)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from eyesky.config import load_config
     from eyesky.io.detections import read_detections, write_tracks
-    from eyesky.tracking.iou import track_detections
 
     config = load_config(args.config)
     dets = read_detections(args.detections, args.format, allow_empty=True)
-    tracks = track_detections(dets, config.tracker)
+    if config.tracker.method == "iou":
+        from eyesky.tracking.iou import track_detections
+
+        tracks = track_detections(dets, config.tracker)
+    else:
+        from eyesky.tracking.tnt import tnt_track
+
+        frames = None
+        fps = args.fps
+        if args.frames:
+            from eyesky.io.video import open_frames
+
+            frames = open_frames(args.frames, fps=args.fps)
+            fps = fps or frames.fps
+        cfg = dataclasses.replace(config.tnt, fps=fps or 30.0)
+        tracks = tnt_track(dets, frames, cfg)
     write_tracks(args.out, tracks, no_world="-1")
     print(f"wrote {args.out}: {len(set(tracks.id.tolist()))} tracks, {len(tracks)} boxes")
     return 0

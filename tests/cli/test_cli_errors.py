@@ -57,3 +57,15 @@ def test_entry_point_runs_as_a_process(tmp_path):
         timeout=120,
     )
     assert r.returncode == 1 and "no ground truth" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_inconsistent_tnt_window_is_a_config_error(tmp_path, capsys):
+    (tmp_path / "d.txt").write_text("")
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("tnt: {lag: 90, step: 16, window: 96}\n")
+    code = main(
+        ["track", str(tmp_path / "d.txt"), "--out", str(tmp_path / "t.txt"), "--config", str(cfg)]
+    )
+    err = capsys.readouterr().err
+    assert code == 1 and "c.yaml" in err and "lag + step <= window" in err
+    assert err.count("\n") == 1 and "Traceback" not in err
