@@ -137,7 +137,18 @@ def run_one(
     flight, run = work / f"{scene}-{seed}" / "flight", work / f"{scene}-{seed}" / "run"
     if not (flight / "flight.yaml").exists():
         simulate_flight(flight, scene=scene, seed=seed, frames=frames)
-    run_flight(flight, run, PipelineConfig())
+    # The paper's first row, and the tracks and telemetry the oracle frontend adds to: the
+    # flat-ground localiser, no image frontend (the oracle replaces VO and ground).
+    base = PipelineConfig()
+    run_flight(
+        flight,
+        run,
+        dataclasses.replace(
+            base,
+            frontend=dataclasses.replace(base.frontend, vo=False, ground=False),
+            localizer=dataclasses.replace(base.localizer, method="flat"),
+        ),
+    )
     fl = load_flight(flight)
     gt = attach_world(
         read_ground_truth(flight / "gt" / "gt.txt"),
