@@ -62,7 +62,11 @@ class GroundConfig:
     max_range: float = 120.0  # footpoints further than this [m] are ignored
     sigma_normal_floor: float = 0.02  # covariance floors [rad], [m]: the fit's own σ is ~5×
     # too small (neighbouring depths share errors), these match the simulated errors
-    sigma_height_floor: float = 0.05
+    # Height: the fit's scatter says centimetres, but with VO poses the plane heights are off
+    # by 0.2-0.8 m (median; benchmarks/frontend.py), and a too-confident height drags the
+    # camera sideways along a slope (sin(slope) m of height per metre): on six simulated
+    # flights 0.3 m lowered the camera and object errors of every one (issue 3/4 notes).
+    sigma_height_floor: float = 0.3
     seed: int = 0
     depth: DepthConfig = field(default_factory=DepthConfig)
 
