@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from array import array
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
@@ -91,8 +92,9 @@ class _TrackState:
 
 @dataclass
 class _Stats:
-    update_s: list[float] = field(default_factory=list)  # per keyframe update [s]
-    frame_s: list[float] = field(default_factory=list)  # per frame added, keyframe or not [s]
+    # Doubles, not a list of Python floats: over a 30-minute flight the list was ~3.5 MB.
+    update_s: array = field(default_factory=lambda: array("d"))  # per keyframe update [s]
+    frame_s: array = field(default_factory=lambda: array("d"))  # per frame added [s]
     recoveries: int = 0
     missing_covariances: int = 0
     skipped_observations: int = 0

@@ -76,10 +76,6 @@ class Keyframer:
         flight's end is estimated, not extrapolated)."""
         return None if self._held is None else self._key(self._held)
 
-    def reset(self) -> None:
-        """Forget the VO since the last keyframe (after the window was re-initialised)."""
-        self._vo, self._vo_broken = None, True
-
 
 def interpolate_pose(T_a: Array, T_b: Array, s: float) -> Array:
     """The pose a fraction ``s`` along the geodesic from ``T_a`` to ``T_b`` (4×4 each)."""
