@@ -13,10 +13,7 @@ from eyesky.errors import EyeskyError
 from eyesky.evaluation.mot import MotMetrics, box_iou, mot_metrics, mot_metrics_combined
 from eyesky.records import Boxes
 
-DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "motmetrics_tud_reference"
 SEQS = ("TUD-Campus", "TUD-Stadtmitte")
-
-pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason="shared reference data not present")
 
 
 def _load_mot(path: Path) -> Boxes:
@@ -25,9 +22,15 @@ def _load_mot(path: Path) -> Boxes:
     return Boxes.from_arrays(frame=a[:, 0], id=a[:, 1], ltwh=a[:, 2:6], score=a[:, 6])
 
 
-def _reference() -> dict[str, dict[str, float]]:
+@pytest.fixture(scope="module")
+def tud(shared_data: Path) -> Path:
+    """The TUD reference folder; the real-data tests fail (not skip) when it is missing."""
+    return shared_data / "motmetrics_tud_reference"
+
+
+def _reference(tud: Path) -> dict[str, dict[str, float]]:
     """expected_metrics_recomputed.txt -> {column: {metric: value}}."""
-    lines = (DATA / "expected_metrics_recomputed.txt").read_text().splitlines()
+    lines = (tud / "expected_metrics_recomputed.txt").read_text().splitlines()
     header = lines[1].split()
     table: dict[str, dict[str, float]] = {h: {} for h in header}
     for line in lines[2:]:
@@ -39,8 +42,8 @@ def _reference() -> dict[str, dict[str, float]]:
 
 
 @pytest.fixture(scope="module")
-def results() -> dict[str, MotMetrics]:
-    pairs = [(_load_mot(DATA / s / "gt.txt"), _load_mot(DATA / s / "test.txt")) for s in SEQS]
+def results(tud: Path) -> dict[str, MotMetrics]:
+    pairs = [(_load_mot(tud / s / "gt.txt"), _load_mot(tud / s / "test.txt")) for s in SEQS]
     out = {s: mot_metrics(g, p) for s, (g, p) in zip(SEQS, pairs, strict=True)}
     out["OVERALL"] = mot_metrics_combined(pairs)
     return out
@@ -79,8 +82,8 @@ MM_INTS = {
 
 
 @pytest.mark.parametrize("seq", [*SEQS, "OVERALL"])
-def test_tud_reference_trackeval(results: dict[str, MotMetrics], seq: str) -> None:
-    ref, got = _reference()[seq], results[seq]
+def test_tud_reference_trackeval(results: dict[str, MotMetrics], tud: Path, seq: str) -> None:
+    ref, got = _reference(tud)[seq], results[seq]
     for name, field in FLOATS.items():
         assert getattr(got, field) == pytest.approx(ref[name], abs=6e-7), name
     for name, field in INTS.items():
@@ -92,24 +95,26 @@ def test_tud_reference_trackeval(results: dict[str, MotMetrics], seq: str) -> No
 
 
 @pytest.mark.parametrize("seq", [*SEQS, "OVERALL"])
-def test_tud_reference_motmetrics(results: dict[str, MotMetrics], seq: str) -> None:
-    ref, got = _reference()[seq], results[seq]
+def test_tud_reference_motmetrics(results: dict[str, MotMetrics], tud: Path, seq: str) -> None:
+    ref, got = _reference(tud)[seq], results[seq]
     for name, field in MM_INTS.items():
         assert getattr(got, field) == int(ref[name]), name
     assert got.mota_motmetrics == pytest.approx(ref["mota"], abs=6e-7)
 
 
-def test_same_as_trackeval_file_pipeline(results: dict[str, MotMetrics], tmp_path: Path) -> None:
+def test_same_as_trackeval_file_pipeline(
+    results: dict[str, MotMetrics], tud: Path, tmp_path: Path
+) -> None:
     """Our in-memory data dicts give exactly what TrackEval's own MOT15 loader gives."""
     import trackeval
 
     seq_info = {}
     for s in SEQS:
         (tmp_path / "gt" / s / "gt").mkdir(parents=True)
-        shutil.copy(DATA / s / "gt.txt", tmp_path / "gt" / s / "gt" / "gt.txt")
+        shutil.copy(tud / s / "gt.txt", tmp_path / "gt" / s / "gt" / "gt.txt")
         (tmp_path / "trk" / "t" / "data").mkdir(parents=True, exist_ok=True)
-        shutil.copy(DATA / s / "test.txt", tmp_path / "trk" / "t" / "data" / f"{s}.txt")
-        seq_info[s] = int(np.loadtxt(DATA / s / "gt.txt", delimiter=",")[:, 0].max())
+        shutil.copy(tud / s / "test.txt", tmp_path / "trk" / "t" / "data" / f"{s}.txt")
+        seq_info[s] = int(np.loadtxt(tud / s / "gt.txt", delimiter=",")[:, 0].max())
     quiet = {"PRINT_CONFIG": False}
     evaluator = trackeval.Evaluator(
         {

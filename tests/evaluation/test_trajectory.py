@@ -18,10 +18,7 @@ from eyesky.evaluation.trajectory import (
 )
 from eyesky.records import Trajectory
 
-DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "evo_trajectory_reference"
 STATS = ("rmse", "mean", "median", "max", "min", "std")
-
-needs_data = pytest.mark.skipif(not DATA.is_dir(), reason="shared reference data not present")
 
 
 def _read_tum(path: Path) -> Trajectory:
@@ -30,37 +27,42 @@ def _read_tum(path: Path) -> Trajectory:
     return Trajectory(a[:, 0], a[:, 1:4], a[:, 4:8])
 
 
-def _stats(name: str) -> dict[str, float]:
-    with open(DATA / "res_files" / name / "stats.json") as f:
+@pytest.fixture(scope="module")
+def evo_ref(shared_data: Path) -> Path:
+    """evo's reference folder; the real-data tests fail (not skip) when it is missing."""
+    return shared_data / "evo_trajectory_reference"
+
+
+def _stats(evo_ref: Path, name: str) -> dict[str, float]:
+    with open(evo_ref / "res_files" / name / "stats.json") as f:
         return json.load(f)
 
 
 @pytest.fixture(scope="module")
-def kitti() -> dict[str, Trajectory]:
-    times = DATA / "KITTI_00_gt_times.txt"
-    return {n: read_kitti_poses(DATA / f"KITTI_00_{n}.txt", times) for n in ("gt", "ORB", "SPTAM")}
+def kitti(evo_ref: Path) -> dict[str, Trajectory]:
+    times = evo_ref / "KITTI_00_gt_times.txt"
+    names = ("gt", "ORB", "SPTAM")
+    return {n: read_kitti_poses(evo_ref / f"KITTI_00_{n}.txt", times) for n in names}
 
 
-@needs_data
 @pytest.mark.parametrize("name", ["ORB", "SPTAM"])
-def test_kitti_ape_se3_reference(kitti: dict[str, Trajectory], name: str) -> None:
+def test_kitti_ape_se3_reference(kitti: dict[str, Trajectory], evo_ref: Path, name: str) -> None:
     r = trajectory_error(kitti["gt"], kitti[name], align="se3")
-    ref = _stats(f"{name.lower()}_ape")
+    ref = _stats(evo_ref, f"{name.lower()}_ape")
     for s in STATS:
         assert getattr(r, s) == pytest.approx(ref[s], abs=1e-5), s
     assert r.n == 4541 and r.scale == 1.0
     np.testing.assert_allclose(
         r.errors_m,
-        np.load(DATA / "res_files" / f"{name.lower()}_ape" / "error_array.npz"),
+        np.load(evo_ref / "res_files" / f"{name.lower()}_ape" / "error_array.npz"),
         atol=1e-9,
     )
 
 
-@needs_data
 @pytest.mark.parametrize("name", ["ORB", "SPTAM"])
-def test_kitti_rpe_10m_reference(kitti: dict[str, Trajectory], name: str) -> None:
+def test_kitti_rpe_10m_reference(kitti: dict[str, Trajectory], evo_ref: Path, name: str) -> None:
     r = relative_pose_error(kitti["gt"], kitti[name], delta=10.0, delta_unit="m")
-    ref_errors = np.load(DATA / "res_files" / f"{name.lower()}_rpe" / "error_array.npz")
+    ref_errors = np.load(evo_ref / "res_files" / f"{name.lower()}_rpe" / "error_array.npz")
     # The stored reference was made by an older evo whose consecutive-pair path filter did not
     # anchor the first pair at pose 0; evo 1.38 does, giving one extra leading pair.  Without
     # it, every pair error is the reference's.
@@ -69,7 +71,7 @@ def test_kitti_rpe_10m_reference(kitti: dict[str, Trajectory], name: str) -> Non
     # our Trajectory holds quaternions (scipy's nearest rotation), which moves pair errors by
     # up to ~1.2e-6 m.
     np.testing.assert_allclose(r.errors_m[1:], ref_errors, rtol=0, atol=5e-6)
-    ref = _stats(f"{name.lower()}_rpe")
+    ref = _stats(evo_ref, f"{name.lower()}_rpe")
     e = r.errors_m[1:]
     got = {"rmse": np.sqrt(np.mean(e**2)), "mean": e.mean(), "median": np.median(e)}
     got |= {"max": e.max(), "min": e.min(), "std": e.std()}
@@ -77,35 +79,33 @@ def test_kitti_rpe_10m_reference(kitti: dict[str, Trajectory], name: str) -> Non
         assert got[s] == pytest.approx(ref[s], abs=1e-5), s
 
 
-@needs_data
-def test_kitti_rpe_equals_evo_directly(kitti: dict[str, Trajectory]) -> None:
+def test_kitti_rpe_equals_evo_directly(kitti: dict[str, Trajectory], evo_ref: Path) -> None:
     """Through our Trajectory (quaternions) and straight from evo's own KITTI reader agree."""
     from evo.core import metrics
     from evo.tools import file_interface
 
-    ref = file_interface.read_kitti_poses_file(str(DATA / "KITTI_00_gt.txt"))
-    est = file_interface.read_kitti_poses_file(str(DATA / "KITTI_00_ORB.txt"))
+    ref = file_interface.read_kitti_poses_file(str(evo_ref / "KITTI_00_gt.txt"))
+    est = file_interface.read_kitti_poses_file(str(evo_ref / "KITTI_00_ORB.txt"))
     rpe = metrics.RPE(metrics.PoseRelation.translation_part, 10.0, metrics.Unit.meters)
     rpe.process_data((ref, est))
     r = relative_pose_error(kitti["gt"], kitti["ORB"], delta=10.0)
     np.testing.assert_allclose(r.errors_m, rpe.error, rtol=0, atol=5e-6)  # see above
 
 
-@needs_data
-def test_euroc_reader_and_association() -> None:
+def test_euroc_reader_and_association(evo_ref: Path) -> None:
     from evo.tools import file_interface
 
-    gt = read_euroc_groundtruth(DATA / "V102_groundtruth.csv")
-    evo_gt = file_interface.read_euroc_csv_trajectory(str(DATA / "V102_groundtruth.csv"))
+    gt = read_euroc_groundtruth(evo_ref / "V102_groundtruth.csv")
+    evo_gt = file_interface.read_euroc_csv_trajectory(str(evo_ref / "V102_groundtruth.csv"))
     np.testing.assert_allclose(gt.t, evo_gt.timestamps)
     np.testing.assert_allclose(gt.world_p_cam, evo_gt.positions_xyz)
     np.testing.assert_allclose(gt.world_q_cam[:, [3, 0, 1, 2]], evo_gt.orientations_quat_wxyz)
-    est = _read_tum(DATA / "V102.txt")
+    est = _read_tum(evo_ref / "V102.txt")
     r = trajectory_error(gt, est, align="se3")
     # The same through evo's own readers, association, alignment and APE.
     from evo.core import metrics, sync
 
-    evo_est = file_interface.read_tum_trajectory_file(str(DATA / "V102.txt"))
+    evo_est = file_interface.read_tum_trajectory_file(str(evo_ref / "V102.txt"))
     ref_s, est_s = sync.associate_trajectories(evo_gt, evo_est, max_diff=0.01)
     est_s.align(ref_s)
     ape = metrics.APE(metrics.PoseRelation.translation_part)
@@ -114,10 +114,9 @@ def test_euroc_reader_and_association() -> None:
     np.testing.assert_allclose(r.errors_m, ape.error, rtol=0, atol=1e-9)
 
 
-@needs_data
-def test_monocular_needs_sim3() -> None:
-    gt = _read_tum(DATA / "fr2_desk_groundtruth.txt")
-    est = _read_tum(DATA / "fr2_desk_ORB.txt")
+def test_monocular_needs_sim3(evo_ref: Path) -> None:
+    gt = _read_tum(evo_ref / "fr2_desk_groundtruth.txt")
+    est = _read_tum(evo_ref / "fr2_desk_ORB.txt")
     se3 = trajectory_error(gt, est, align="se3")
     sim3 = trajectory_error(gt, est, align="sim3")
     assert sim3.rmse < se3.rmse and sim3.scale != 1.0
