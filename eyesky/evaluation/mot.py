@@ -37,10 +37,11 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from eyesky.errors import EyeskyError
 from eyesky.records import Boxes
+from eyesky.tracking.iou import iou_matrix as box_iou  # the package's one box IoU
 
 Array = NDArray[np.float64]
 
@@ -147,29 +148,6 @@ _MARKDOWN_COLUMNS = (
     ("GT ids", "num_gt_ids"),
     ("pred ids", "num_pred_ids"),
 )
-
-
-def box_iou(a_ltwh: ArrayLike, b_ltwh: ArrayLike) -> Array:
-    """IoU of every box in ``a`` (N, 4) with every box in ``b`` (M, 4) -> (N, M).
-
-    Boxes are ``(left, top, width, height)`` [px] in continuous coordinates; degenerate boxes
-    (zero or negative area) have IoU 0 with everything, as in TrackEval.
-    """
-    a = np.asarray(a_ltwh, dtype=float).reshape(-1, 4)
-    b = np.asarray(b_ltwh, dtype=float).reshape(-1, 4)
-    ax0, ay0 = a[:, 0:1], a[:, 1:2]
-    ax1, ay1 = ax0 + a[:, 2:3], ay0 + a[:, 3:4]
-    bx0, by0 = b[:, 0][None, :], b[:, 1][None, :]
-    bx1, by1 = bx0 + b[:, 2][None, :], by0 + b[:, 3][None, :]
-    iw = np.maximum(np.minimum(ax1, bx1) - np.maximum(ax0, bx0), 0.0)
-    ih = np.maximum(np.minimum(ay1, by1) - np.maximum(ay0, by0), 0.0)
-    inter = iw * ih
-    area_a = a[:, 2:3] * a[:, 3:4]
-    area_b = (b[:, 2] * b[:, 3])[None, :]
-    union = area_a + area_b - inter
-    eps = np.finfo(float).eps
-    valid = (area_a > eps) & (area_b > eps) & (union > eps)
-    return np.where(valid, inter / np.where(valid, union, 1.0), 0.0)
 
 
 @dataclass(frozen=True)

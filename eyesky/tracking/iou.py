@@ -13,25 +13,38 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import linear_sum_assignment
 
 from eyesky.config import TrackerConfig
 from eyesky.records import Array, Boxes
 
 
-def iou_matrix(a: Array, b: Array) -> Array:
-    """IoU between boxes ``a`` (N, 4) and ``b`` (M, 4), ltwh [px] -> (N, M)."""
-    if len(a) == 0 or len(b) == 0:
-        return np.zeros((len(a), len(b)))
+def iou_matrix(a: ArrayLike, b: ArrayLike) -> Array:
+    """IoU of every box in ``a`` (N, 4) with every box in ``b`` (M, 4), ltwh [px] -> (N, M).
+
+    The one box IoU of the package (the tracker, the oracle and the MOT metrics all use it).
+    Boxes are ``(left, top, width, height)`` in continuous coordinates (no ``+1`` pixel
+    convention).  A degenerate box (area ``w·h <= eps``: zero or negative width or height)
+    has IoU 0 with every box, an identical copy of itself included: TrackEval's rule
+    (``_calculate_box_ious``), which the MOT metrics must reproduce, and a box with no area
+    has nothing to associate by.
+    """
+    a = np.asarray(a, dtype=float).reshape(-1, 4)
+    b = np.asarray(b, dtype=float).reshape(-1, 4)
     ax0, ay0 = a[:, 0:1], a[:, 1:2]
     ax1, ay1 = ax0 + a[:, 2:3], ay0 + a[:, 3:4]
-    bx0, by0 = b[:, 0], b[:, 1]
-    bx1, by1 = bx0 + b[:, 2], by0 + b[:, 3]
-    iw = np.clip(np.minimum(ax1, bx1) - np.maximum(ax0, bx0), 0, None)
-    ih = np.clip(np.minimum(ay1, by1) - np.maximum(ay0, by0), 0, None)
+    bx0, by0 = b[:, 0][None, :], b[:, 1][None, :]
+    bx1, by1 = bx0 + b[:, 2][None, :], by0 + b[:, 3][None, :]
+    iw = np.maximum(np.minimum(ax1, bx1) - np.maximum(ax0, bx0), 0.0)
+    ih = np.maximum(np.minimum(ay1, by1) - np.maximum(ay0, by0), 0.0)
     inter = iw * ih
-    union = a[:, 2:3] * a[:, 3:4] + b[:, 2] * b[:, 3] - inter
-    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+    area_a = a[:, 2:3] * a[:, 3:4]
+    area_b = (b[:, 2] * b[:, 3])[None, :]
+    union = area_a + area_b - inter
+    eps = np.finfo(float).eps
+    valid = (area_a > eps) & (area_b > eps) & (union > eps)
+    return np.where(valid, inter / np.where(valid, union, 1.0), 0.0)
 
 
 @dataclass

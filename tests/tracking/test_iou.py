@@ -15,6 +15,23 @@ def test_iou_matrix_known_values():
     np.testing.assert_allclose(m[1], [0.0, 0.0])
 
 
+def test_iou_matrix_degenerate_boxes_have_zero_iou():
+    # TrackEval's rule: a box with no area overlaps nothing, not even a copy of itself.
+    a = np.array([[0, 0, 0, 10], [0, 0, 10, 0], [0, 0, 0, 0], [5, 5, -2, 4], [0, 0, 10, 10]])
+    m = iou_matrix(a, a)
+    np.testing.assert_array_equal(m[:4], 0.0)
+    np.testing.assert_array_equal(m[:, :4], 0.0)
+    assert m[4, 4] == 1.0
+    assert iou_matrix(np.zeros((0, 4)), a).shape == (0, 5)
+    assert iou_matrix(a, np.zeros((0, 4))).shape == (5, 0)
+
+
+def test_the_metrics_use_the_trackers_iou():
+    from eyesky.evaluation import box_iou
+
+    assert box_iou is iou_matrix
+
+
 def test_two_crossing_objects_keep_ids(rng):
     # Two objects moving in opposite directions along separate rows, with jitter and a gap.
     rows = []
