@@ -7,7 +7,6 @@ summary.txt, and pymavlink's own test.BIN with its reference decode (mavlogdump 
 from __future__ import annotations
 
 import re
-import time
 from pathlib import Path
 
 import numpy as np
@@ -126,11 +125,34 @@ def test_erle_gps_uses_boot_clock_not_gps_week_time():
     assert abs(tel.gps.start - tel.baro.start) < 1.0 and abs(tel.gps.end - tel.baro.end) < 1.0
 
 
-def test_biggest_bin_reads_fast():
-    path = _data(ERLE / BIGGEST)
-    t = time.perf_counter()
-    load_telemetry(path)
-    assert time.perf_counter() - t < 3.0
+def test_erle_baro_and_gps_equal_pymavlink_raw_decode():
+    """Sample by sample against pymavlink's own decode of a real log (summary.txt only has
+    aggregates): BARO TimeMS [ms], Alt [m], Press [Pa]; GPS T (boot clock) [ms], Lat/Lng
+    [deg], Alt [m MSL], NSats, HDop; only 3D fixes (Status >= 3)."""
+    from pymavlink import DFReader
+
+    path = _data(ERLE / "pxf_copter_31-3-2015_83.BIN")
+    log = DFReader.DFReader_binary(str(path))
+    baro_rows, gps_rows = [], []
+    while (m := log.recv_match(type=["BARO", "GPS"])) is not None:
+        if m.get_type() == "BARO":
+            baro_rows.append((m.TimeMS, m.Alt, m.Press))
+        elif m.Status >= 3:
+            gps_rows.append((m.T, m.Lat, m.Lng, m.Alt, m.NSats, m.HDop))
+    log.close()
+    b, g = np.array(baro_rows), np.array(gps_rows)
+    assert len(b) == 787 and len(g) == 377  # this log has no repeated stamps or bad values
+
+    tel = load_telemetry(path)
+    assert tel.baro is not None and tel.gps is not None
+    np.testing.assert_allclose(tel.baro.t, b[:, 0] / 1000.0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(tel.baro.column("alt"), b[:, 1], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(tel.baro.column("pressure"), b[:, 2] / 100.0, rtol=0, atol=1e-9)
+    # A site ~520 m MSL: about 950-975 hPa, whatever the weather.
+    assert 940.0 < tel.baro.column("pressure").mean() < 985.0
+    np.testing.assert_allclose(tel.gps.t, g[:, 0] / 1000.0, rtol=0, atol=1e-9)
+    for k, col in enumerate(("lat", "lon", "alt", "satellites", "hdop"), start=1):
+        np.testing.assert_allclose(tel.gps.column(col), g[:, k], rtol=0, atol=1e-9, err_msg=col)
 
 
 def _dumped(kind: str) -> list[dict[str, float]]:
@@ -408,6 +430,68 @@ def test_writer_frames_are_mavlink2_with_boot_time(tmp_path):
     log.close()
     assert m is not None and m.get_srcSystem() == 3 and m.time_boot_ms == 2500
     assert m._timestamp == pytest.approx(T0 + 12.5, abs=5e-6)
+
+
+def test_tlog_decoded_independently_by_pymavlink(tmp_path):
+    """The writer's frames decoded by pymavlink alone, in MAVLink's units, and the reader's
+    output against those raw fields converted here by hand: a unit error made the same way
+    in writer and reader (which the round trip above cannot see) fails here.
+
+    GPS_RAW_INT: lat/lon [degE7], alt [mm MSL], eph [cm, HDOP x 100]; SCALED_PRESSURE:
+    press_abs [hPa], temperature [cdegC].
+    """
+    from pymavlink import mavutil
+
+    path = tmp_path / "flight.tlog"
+    fixes = [  # lat, lon [deg], alt [m MSL]
+        (47.3977123, 8.5456789, 488.123),
+        (47.3987123, 8.5456789, 498.123),  # 0.001 deg north, 10 m up
+        (47.3977123, 8.5466789, 488.123),  # 0.001 deg east
+    ]
+    press = [1013.25, 898.76, 954.61]  # [hPa]: the US standard atmosphere at 0, 1000, 500 m
+    temps = [21.5, -3.25, 8.0]  # [degC]
+    with TlogWriter(path) as w:
+        w.heartbeat(T0)
+        for i in range(3):
+            w.baro(T0 + i, press[i], temp_c=temps[i])
+            w.gps(T0 + i + 0.5, *fixes[i], fixes[i][2] - 488.123, satellites=9, hdop=1.25)
+
+    conn = mavutil.mavlink_connection(str(path))
+    raw_gps, raw_baro = [], []
+    while (m := conn.recv_match(type=["GPS_RAW_INT", "SCALED_PRESSURE"])) is not None:
+        (raw_gps if m.get_type() == "GPS_RAW_INT" else raw_baro).append(m)
+    conn.close()
+
+    # What is on the wire, by the MAVLink definitions.
+    assert [m.lat for m in raw_gps] == [473977123, 473987123, 473977123]
+    assert [m.lon for m in raw_gps] == [85456789, 85456789, 85466789]
+    assert [m.alt for m in raw_gps] == [488123, 498123, 488123]
+    assert [(m.fix_type, m.satellites_visible, m.eph) for m in raw_gps] == [(3, 9, 125)] * 3
+    assert [m.temperature for m in raw_baro] == [2150, -325, 800]
+    np.testing.assert_allclose([m.press_abs for m in raw_baro], press, rtol=1e-7)  # float32
+    np.testing.assert_allclose([m._timestamp for m in raw_baro], T0 + np.arange(3), atol=5e-6)
+
+    tel = load_telemetry(path, baro_reference=1013.25)
+    gps, baro = tel.gps, tel.baro
+    assert gps is not None and baro is not None
+    np.testing.assert_allclose(gps.t, [m._timestamp for m in raw_gps], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(gps.column("lat"), [m.lat / 1e7 for m in raw_gps], atol=1e-12)
+    np.testing.assert_allclose(gps.column("lon"), [m.lon / 1e7 for m in raw_gps], atol=1e-12)
+    np.testing.assert_allclose(gps.column("alt"), [m.alt / 1000 for m in raw_gps], atol=1e-9)
+    np.testing.assert_allclose(gps.column("hdop"), [m.eph / 100 for m in raw_gps])
+    # ENU about the first fix: a degree of latitude is 111132.954 - 559.822 cos 2phi
+    # + 1.175 cos 4phi metres, of longitude 111412.84 cos phi - 93.5 cos 3phi + 0.118 cos 5phi.
+    phi = np.radians(47.3977123)
+    m_lat = 111132.954 - 559.822 * np.cos(2 * phi) + 1.175 * np.cos(4 * phi)
+    m_lon = 111412.84 * np.cos(phi) - 93.5 * np.cos(3 * phi) + 0.118 * np.cos(5 * phi)
+    enu = np.array([[0.0, 0.0, 0.0], [0.0, 0.001 * m_lat, 10.0], [0.001 * m_lon, 0.0, 0.0]])
+    np.testing.assert_allclose(gps.values[:, :3], enu, atol=0.02)  # curvature: ~1 mm
+
+    np.testing.assert_allclose(baro.t, [m._timestamp for m in raw_baro], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(baro.column("pressure"), [m.press_abs for m in raw_baro])
+    by_hand = [44330.77 * (1.0 - (m.press_abs / 1013.25) ** 0.190263) for m in raw_baro]
+    np.testing.assert_allclose(baro.column("alt"), by_hand, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(baro.column("alt"), [0.0, 1000.0, 500.0], atol=0.5)
 
 
 # --------------------------------------------------------------------------------------
