@@ -14,7 +14,7 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Literal, TextIO, cast, get_args
 
 import numpy as np
 
@@ -182,6 +182,243 @@ def read_objects(path: str | Path) -> list[ObjectEstimate]:
     return out
 
 
+# --- ground.json: the ground map -----------------------------------------------------------------
+
+GroundModel = Literal["flat", "local_planes"]
+#: The axes of a plane's ``covariance``, in order (FORMATS.md "ground.json").
+GROUND_COVARIANCE_AXES = ("tilt_east_rad", "tilt_north_rad", "height_m")
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+def _json_number(d: dict[str, Any], key: str) -> float:
+    """``d[key]`` as a finite float, else ``ValueError`` naming the key."""
+    if key not in d:
+        raise ValueError(f"{key} is missing")
+    x = d[key]
+    if not _is_number(x) or not math.isfinite(x):
+        raise ValueError(f"{key} must be a finite number, got {x!r}")
+    return float(x)
+
+
+def _json_numbers(x: object, n: int, key: str) -> list[float]:
+    """``x`` as a list of ``n`` finite numbers, else ``ValueError`` naming the key."""
+    if (
+        not isinstance(x, list)
+        or len(x) != n
+        or not all(_is_number(v) and math.isfinite(v) for v in x)
+    ):
+        raise ValueError(f"{key} must be a list of {n} finite numbers, got {x!r}")
+    return [float(v) for v in x]
+
+
+def _finite(x: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """``x`` as a read-only float copy of ``shape`` with finite values, else ``ValueError``."""
+    try:
+        a = np.array(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be finite numbers of shape {shape}") from None
+    if a.shape != shape or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite numbers of shape {shape}, got {a.shape}")
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class GroundPlaneRecord:
+    """One plane of ``ground.json``: a ground region's plane over a span of video time.
+
+    - ``region``: 0 the take-off ground, else a 12 m world cell
+      (:func:`eyesky.frontend.ground.region_of`; its cell: :func:`~eyesky.frontend.ground.
+      cell_extent`);
+    - ``t_start``, ``t_end``: the video time span the plane holds for [s];
+    - ``normal``: (3,) float64 unit up-normal, world ENU (normalised and turned up, n_up >= 0,
+      on construction: a plane's normal and its negation are the same plane);
+    - ``point``: (3,) float64 a world point on the plane, ENU [m];
+    - ``covariance``: (3, 3) float64 over ``GROUND_COVARIANCE_AXES`` — tilt about east, tilt
+      about north [rad] (about the plane's own axes: x the east direction projected on the
+      plane, y = normal × x), height along the normal [m] — or None (unknown);
+    - ``extent``: ``(east_min, north_min, east_max, north_max)`` [m] of the area the plane
+      covers, or None: everywhere.
+
+    The plane is ``normal · (x - point) = 0``: ``up(e, n) = point_up - (n_e (e - point_e)
+    + n_n (n - point_n)) / n_up``.  Bad values raise ``ValueError``.
+    """
+
+    region: int
+    t_start: float
+    t_end: float
+    normal: np.ndarray
+    point: np.ndarray
+    covariance: np.ndarray | None = None
+    extent: tuple[float, float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.region, bool) or not isinstance(self.region, int | np.integer):
+            raise ValueError(f"region must be an integer, got {self.region!r}")
+        if self.region < 0:
+            raise ValueError(f"region must be >= 0, got {self.region}")
+        object.__setattr__(self, "region", int(self.region))
+        t0, t1 = float(self.t_start), float(self.t_end)
+        if not (math.isfinite(t0) and math.isfinite(t1)) or t1 < t0:
+            raise ValueError(f"t_start {t0} .. t_end {t1} is not a finite, ordered time span")
+        object.__setattr__(self, "t_start", t0)
+        object.__setattr__(self, "t_end", t1)
+        n = _finite(self.normal, (3,), "normal")
+        norm = float(np.linalg.norm(n))
+        if norm == 0.0:
+            raise ValueError("normal must not be zero")
+        n = n / norm if n[2] >= 0.0 else -n / norm
+        n.setflags(write=False)
+        object.__setattr__(self, "normal", n)
+        object.__setattr__(self, "point", _finite(self.point, (3,), "point"))
+        if self.covariance is not None:
+            object.__setattr__(self, "covariance", _finite(self.covariance, (3, 3), "covariance"))
+        if self.extent is not None:
+            e = tuple(float(v) for v in _finite(self.extent, (4,), "extent"))
+            if e[2] < e[0] or e[3] < e[1]:
+                raise ValueError(
+                    f"extent {list(e)} must be (east_min, north_min, east_max, north_max)"
+                )
+            object.__setattr__(self, "extent", e)
+
+    @property
+    def height(self) -> float:
+        """The up of :attr:`point` [m] (``ground.json``'s ``height``)."""
+        return float(self.point[2])
+
+    def up_at(self, east: np.ndarray, north: np.ndarray) -> np.ndarray:
+        """The plane's up [m] above world (east, north) [m] (broadcast); inf where vertical."""
+        n, p = self.normal, self.point
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return (
+                p[2] - (n[0] * (np.asarray(east) - p[0]) + n[1] * (np.asarray(north) - p[1])) / n[2]
+            )
+
+    def to_json(self) -> dict[str, Any]:
+        """The plane as ``ground.json`` writes it (FORMATS.md)."""
+        return {
+            "region": self.region,
+            "t_start": self.t_start,
+            "t_end": self.t_end,
+            "normal": self.normal.tolist(),
+            "point": self.point.tolist(),
+            "height": self.height,
+            "covariance": None if self.covariance is None else self.covariance.tolist(),
+            "covariance_axes": list(GROUND_COVARIANCE_AXES),
+            "extent": None if self.extent is None else list(self.extent),
+        }
+
+    @classmethod
+    def from_json(cls, d: Any) -> GroundPlaneRecord:
+        """A plane from its ``ground.json`` object; ``ValueError`` naming the bad key.
+
+        ``covariance`` and ``extent`` may be absent (None); ``height``, when present, must be
+        ``point``'s up; keys this version does not know are ignored.
+        """
+        if not isinstance(d, dict):
+            raise ValueError(f"a plane must be a JSON object, got {type(d).__name__}")
+        region = d.get("region")
+        if not isinstance(region, int) or isinstance(region, bool):
+            raise ValueError(f"region must be an integer, got {region!r}")
+        point = _json_numbers(d.get("point"), 3, "point")
+        if "height" in d:
+            h = _json_number(d, "height")
+            if abs(h - point[2]) > 1e-6:
+                raise ValueError(f"height {h} is not the up of point {point}")
+        axes = d.get("covariance_axes", list(GROUND_COVARIANCE_AXES))
+        if axes != list(GROUND_COVARIANCE_AXES):
+            raise ValueError(
+                f"covariance_axes must be {list(GROUND_COVARIANCE_AXES)}, got {axes!r}"
+            )
+        cov = d.get("covariance")
+        if cov is not None:
+            if not isinstance(cov, list) or len(cov) != 3:
+                raise ValueError(f"covariance must be null or 3 rows of 3 numbers, got {cov!r}")
+            cov = [_json_numbers(row, 3, "covariance row") for row in cov]
+        extent = d.get("extent")
+        if extent is not None:
+            extent = tuple(_json_numbers(extent, 4, "extent"))
+        return cls(
+            region=region,
+            t_start=_json_number(d, "t_start"),
+            t_end=_json_number(d, "t_end"),
+            normal=np.array(_json_numbers(d.get("normal"), 3, "normal")),
+            point=np.array(point),
+            covariance=None if cov is None else np.array(cov),
+            extent=extent,
+        )
+
+
+@dataclass(frozen=True)
+class GroundMap:
+    """``ground.json``: the ground model of a run and its planes.
+
+    ``model``: ``"flat"`` (one level plane, region 0, everywhere) or ``"local_planes"`` (a
+    plane per region the estimator holds, each over its cell).
+    """
+
+    model: GroundModel
+    planes: tuple[GroundPlaneRecord, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.model not in get_args(GroundModel):
+            raise ValueError(
+                f"model must be one of {list(get_args(GroundModel))}, got {self.model!r}"
+            )
+        planes = tuple(self.planes)
+        for k, p in enumerate(planes):
+            if not isinstance(p, GroundPlaneRecord):
+                raise ValueError(f"plane {k} is a {type(p).__name__}, not a GroundPlaneRecord")
+        object.__setattr__(self, "planes", planes)
+
+    @classmethod
+    def flat(cls, up: float, t_start: float, t_end: float) -> GroundMap:
+        """The flat model: the level plane ``up`` [m] (region 0) everywhere over the span [s]."""
+        plane = GroundPlaneRecord(
+            0, t_start, t_end, np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, up])
+        )
+        return cls("flat", (plane,))
+
+    def to_json(self) -> dict[str, Any]:
+        return {"model": self.model, "planes": [p.to_json() for p in self.planes]}
+
+    @classmethod
+    def from_json(cls, d: Any) -> GroundMap:
+        """The map from ``ground.json``'s object; ``ValueError`` naming the plane and key."""
+        if not isinstance(d, dict):
+            raise ValueError(f"must be a JSON object, got {type(d).__name__}")
+        model = d.get("model")
+        if model not in get_args(GroundModel):
+            raise ValueError(f"model must be one of {list(get_args(GroundModel))}, got {model!r}")
+        planes = d.get("planes")
+        if not isinstance(planes, list):
+            raise ValueError(f"planes must be a list, got {planes!r}")
+        out = []
+        for k, p in enumerate(planes):
+            try:
+                out.append(GroundPlaneRecord.from_json(p))
+            except ValueError as e:
+                raise ValueError(f"plane {k}: {e}") from None
+        return cls(cast(GroundModel, model), tuple(out))
+
+
+def write_ground(path: str | Path, ground: GroundMap) -> None:
+    """Write ``ground.json`` atomically (temp file + rename)."""
+    write_json_atomic(path, ground.to_json())
+
+
+def read_ground(path: str | Path) -> GroundMap:
+    """Read ``ground.json``; :class:`EyeskyError` naming the file and the problem if bad."""
+    data = read_json(path)
+    try:
+        return GroundMap.from_json(data)
+    except ValueError as e:
+        raise EyeskyError(path, f"not a ground map: {e}") from None
+
+
 # --- ground.json, summary.json, measurements.jsonl ---------------------------------------------
 
 
@@ -328,14 +565,20 @@ class RunWriter:
 
 
 __all__ = [
+    "GROUND_COVARIANCE_AXES",
+    "GroundMap",
+    "GroundModel",
+    "GroundPlaneRecord",
     "ObjectEstimate",
     "RunWriter",
     "attach_world",
+    "read_ground",
     "read_json",
     "read_measurements",
     "read_objects",
     "read_objects_3d",
     "read_tum",
+    "write_ground",
     "write_json_atomic",
     "write_objects_3d",
     "write_tum",

@@ -14,8 +14,10 @@ from eyesky.frontend.depth import DepthConfig
 from eyesky.frontend.ground import (
     GroundConfig,
     GroundEstimator,
+    cell_extent,
     fit_plane,
     ground_patch_pixels,
+    region_cell,
     region_of,
 )
 from eyesky.records import Boxes, Camera
@@ -108,6 +110,14 @@ def test_patch_is_under_the_box_and_regions_match_the_oracle():
     assert ground_patch_pixels(np.array([100.0, 470.0, 30.0, 60.0]), (3, 6), 640, 480).size == 0
     for ix, iy in [(0, 0), (-3, 7), (12, -40)]:
         assert region_of(ix, iy) == oracle_region_of(ix, iy)
+
+
+def test_a_regions_cell_and_extent_invert_region_of():
+    for ix, iy in [(0, 0), (-3, 7), (12, -40), (-4999, 4999)]:
+        assert region_cell(region_of(ix, iy)) == (ix, iy)
+    assert cell_extent(region_of(-1, 2), 12.0) == (-12.0, 24.0, 0.0, 36.0)
+    with pytest.raises(ValueError, match="take-off"):
+        region_cell(0)
 
 
 def test_no_pose_or_no_boxes_gives_nothing():

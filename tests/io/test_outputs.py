@@ -1,20 +1,27 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
 
 from eyesky.errors import EyeskyError
+from eyesky.frontend.ground import cell_extent, region_of
 from eyesky.io.outputs import (
+    GROUND_COVARIANCE_AXES,
+    GroundMap,
+    GroundPlaneRecord,
     ObjectEstimate,
     RunWriter,
     attach_world,
+    read_ground,
     read_json,
     read_measurements,
     read_objects,
     read_objects_3d,
     read_tum,
+    write_ground,
     write_objects_3d,
     write_tum,
 )
@@ -82,3 +89,137 @@ def test_measurements_tolerate_a_cut_last_line(tmp_path):
     p.write_text('{"frame": 1\n{"frame": 2}\n')
     with pytest.raises(EyeskyError, match="line 1"):
         list(read_measurements(p))
+
+
+#: The cell east 96..108 m, north 0..12 m (12 m cells).
+CELL_8_0 = region_of(8, 0)
+
+
+def _sloped_plane(region: int = CELL_8_0, extent=(96.0, 0.0, 108.0, 12.0)) -> GroundPlaneRecord:
+    s = math.sin(math.radians(5.0))
+    return GroundPlaneRecord(
+        region=region,
+        t_start=0.5,
+        t_end=12.25,
+        normal=np.array([s, 0.0, math.sqrt(1.0 - s * s)]),
+        point=np.array([100.0, 0.0, 2.0]),
+        covariance=np.diag([1e-4, 2e-4, 0.09]) + 1e-6,
+        extent=extent,
+    )
+
+
+def _same_plane(a: GroundPlaneRecord, b: GroundPlaneRecord) -> bool:
+    return (
+        (a.region, a.t_start, a.t_end, a.extent) == (b.region, b.t_start, b.t_end, b.extent)
+        and np.array_equal(a.normal, b.normal)
+        and np.array_equal(a.point, b.point)
+        and (a.covariance is None) == (b.covariance is None)
+        and (a.covariance is None or np.array_equal(a.covariance, b.covariance))
+    )
+
+
+def test_ground_map_round_trips_through_json_and_the_file(tmp_path):
+    local = GroundMap("local_planes", (_sloped_plane(), _sloped_plane(region=0, extent=None)))
+    assert local.planes[0].extent == cell_extent(CELL_8_0, 12.0)
+    flat = GroundMap.flat(1.5, 0.0, 3.0)
+    for ground in (local, flat):
+        d = ground.to_json()
+        back = GroundMap.from_json(json.loads(json.dumps(d)))
+        assert back.model == ground.model and len(back.planes) == len(ground.planes)
+        assert all(_same_plane(a, b) for a, b in zip(back.planes, ground.planes, strict=True))
+        write_ground(tmp_path / "ground.json", ground)
+        again = read_ground(tmp_path / "ground.json")
+        assert again.model == ground.model
+        assert all(_same_plane(a, b) for a, b in zip(again.planes, ground.planes, strict=True))
+    # The keys the pipeline has always written, plus the extent.
+    p = local.to_json()["planes"][0]
+    assert set(p) == {
+        "region", "t_start", "t_end", "normal", "point", "height", "covariance",
+        "covariance_axes", "extent",
+    }  # fmt: skip
+    assert p["height"] == 2.0 and p["extent"] == [96.0, 0.0, 108.0, 12.0]
+    assert p["covariance_axes"] == list(GROUND_COVARIANCE_AXES)
+    assert flat.planes[0].region == 0 and flat.planes[0].extent is None
+    assert flat.planes[0].up_at(np.array([-50.0, 70.0]), np.array([3.0, -9.0])) == pytest.approx(
+        1.5
+    )
+    # A plane passes through its point: 5° about north through (100, 0, 2).
+    assert local.planes[0].up_at(100.0, 0.0) == pytest.approx(2.0)
+    assert local.planes[0].up_at(0.0, 0.0) == pytest.approx(2.0 + 100 * math.tan(math.radians(5)))
+
+
+def test_ground_reads_the_files_the_first_pipeline_wrote(tmp_path):
+    # No extent (everywhere), and the flat model without covariance_axes.
+    path = tmp_path / "ground.json"
+    flat = {"region": 0, "t_start": 0.0, "t_end": 1.0, "normal": [0.0, 0.0, 1.0]}
+    flat |= {"height": 0.5, "point": [0.0, 0.0, 0.5], "covariance": None}
+    path.write_text(json.dumps({"model": "flat", "planes": [flat]}))
+    ground = read_ground(path)
+    assert ground.model == "flat" and ground.planes[0].extent is None
+    assert ground.planes[0].height == 0.5 and ground.planes[0].covariance is None
+
+
+def test_ground_record_normalises_the_normal_up_and_rejects_bad_values():
+    p = GroundPlaneRecord(3, 0.0, 1.0, np.array([0.0, 0.0, -2.0]), np.zeros(3))
+    assert np.array_equal(p.normal, [0.0, 0.0, 1.0]) and not p.normal.flags.writeable
+    bad = [
+        {"normal": np.zeros(3)},
+        {"normal": np.array([0.0, np.nan, 1.0])},
+        {"point": np.zeros(2)},
+        {"region": -1},
+        {"region": 1.5},
+        {"t_start": 2.0},
+        {"covariance": np.eye(2)},
+        {"extent": (10.0, 0.0, 0.0, 12.0)},
+    ]
+    for change in bad:
+        kw = {"region": 3, "t_start": 0.0, "t_end": 1.0, "normal": [0, 0, 1], "point": [0, 0, 0]}
+        with pytest.raises(ValueError):
+            GroundPlaneRecord(**(kw | change))
+    with pytest.raises(ValueError, match="model"):
+        GroundMap("local", ())  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("{", "not valid JSON"),
+        ("[]", "not a ground map: must be a JSON object"),
+        ('{"model": "local", "planes": []}', "model must be one of"),
+        ('{"model": "flat"}', "planes must be a list"),
+        ('{"model": "flat", "planes": ["x"]}', "plane 0: a plane must be a JSON object"),
+        ('{"model": "flat", "planes": [{"region": "a"}]}', "plane 0: region must be an integer"),
+        ("PLANE", "plane 1: normal must be a list of 3 finite numbers"),
+        ("PLANE_CENTRE", "plane 1: point must be a list of 3 finite numbers"),
+        ("PLANE_HEIGHT", "plane 1: height 5.0 is not the up of point"),
+        ("PLANE_AXES", "plane 1: covariance_axes must be"),
+        ("PLANE_EXTENT", "plane 1: extent must be a list of 4 finite numbers"),
+        ("PLANE_TIME", "plane 1: t_end must be a finite number"),
+    ],
+)
+def test_bad_ground_file_is_a_one_line_error_naming_it(tmp_path, text, message):
+    good = _sloped_plane().to_json()
+    if text.startswith("PLANE"):
+        bad = dict(good)
+        if text == "PLANE":
+            bad["normal"] = [0.0, 1.0]
+        elif text == "PLANE_CENTRE":  # the invented layout the map used to read
+            del bad["point"]
+            bad["centre"] = [100.0, 0.0]
+        elif text == "PLANE_HEIGHT":
+            bad["height"] = 5.0
+        elif text == "PLANE_AXES":
+            bad["covariance_axes"] = ["height_m", "tilt_east_rad", "tilt_north_rad"]
+        elif text == "PLANE_EXTENT":
+            bad["extent"] = {"east": [0, 12], "north": [0, 12]}
+        else:
+            bad["t_end"] = None
+        text = json.dumps({"model": "local_planes", "planes": [good, bad]})
+    path = tmp_path / "ground.json"
+    path.write_text(text)
+    with pytest.raises(EyeskyError) as e:
+        read_ground(path)
+    assert str(e.value).startswith(f"{path}: ") and message in str(e.value)
+    assert "\n" not in str(e.value)
+    with pytest.raises(EyeskyError, match="file not found"):
+        read_ground(tmp_path / "nowhere.json")
