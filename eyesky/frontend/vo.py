@@ -63,6 +63,7 @@ from eyesky.frontend._geometry import (
     triangulate_depth,
 )
 from eyesky.frontend._image import patch_offsets, sample
+from eyesky.frontend._plane import fit_plane
 from eyesky.records import Array, Camera
 
 logger = logging.getLogger(__name__)
@@ -430,34 +431,6 @@ def refine_pose(
     return T, res, Hinv
 
 
-def _fit_plane_ransac(
-    p: Array, threshold: float, rng: np.random.Generator, iters: int = 200
-) -> tuple[Array, float, Array] | None:
-    """Robust plane ``n·x + d = 0`` (|n| = 1) through (N, 3) points: (n, d, inlier mask)."""
-    if len(p) < 3:
-        return None
-    best = None
-    best_n = 0
-    for _ in range(iters):
-        i = rng.choice(len(p), 3, replace=False)
-        n = np.cross(p[i[1]] - p[i[0]], p[i[2]] - p[i[0]])
-        nn = np.linalg.norm(n)
-        if nn < 1e-12:
-            continue
-        n /= nn
-        inl = np.abs(p @ n - n @ p[i[0]]) < threshold
-        if inl.sum() > best_n:
-            best_n, best = int(inl.sum()), inl
-    if best is None or best_n < 3:
-        return None
-    q = p[best]
-    c = q.mean(axis=0)
-    n = np.linalg.svd(q - c)[2][-1]
-    d = -float(n @ c)
-    inl = np.abs(p @ n + d) < threshold
-    return n, d, inl
-
-
 def _one_per_cell(uv: Array, cell: int, max_n: int) -> np.ndarray:
     """Mask (N,): the first point of each grid cell, at most ``max_n`` (spatially even)."""
     cid = (uv[:, 1] // cell).astype(int) * 100000 + (uv[:, 0] // cell).astype(int)
@@ -789,10 +762,11 @@ class VisualOdometry:
             h0 = _ground_height(-(X @ up), 0.01)
             n_up = up
         else:
-            plane = _fit_plane_ransac(X, 0.01 * med, self._rng)
+            plane = fit_plane(X, 0.01 * med, 200, self._rng)
             if plane is not None and plane[2].mean() > 0.3:
-                n_up = plane[0] if plane[1] > 0 else -plane[0]
-                h0 = abs(plane[1])
+                n, d = plane[0], plane[1]
+                n_up = n if d > 0 else -n  # towards camera 0 (at the origin)
+                h0 = abs(d)
         if h0 is not None and h0 > 0:
             heights = {"baro0": h0, "baro1": h0 + float(n_up @ c1)}
             baros = {"baro0": st["baro0"], "baro1": baro_alt}

@@ -277,3 +277,31 @@ def test_two_view_init_takes_the_attitude_consistent_decomposition(sim_flight):
             rel_gt = inv_T(gt[k - 1]) @ gt[k]
             err.append(np.linalg.norm(out.relative.prev_T_cur[:3, 3] - rel_gt[:3, 3]))
     assert len(err) > 30 and np.median(err) < 0.008  # of 6.7 cm per frame
+
+
+def test_two_view_init_without_attitude_takes_scale_from_the_ground_plane(sim_flight, monkeypatch):
+    """No attitude: "up" and the camera's height come from the dominant plane through the
+    triangulated points (the RANSAC fit the ground planes use), the scale from the barometer."""
+    import eyesky.frontend.vo as vo_module
+
+    real, fits = vo_module.fit_plane, []
+
+    def spy(*args, **kwargs):
+        fits.append(real(*args, **kwargs))
+        return fits[-1]
+
+    monkeypatch.setattr(vo_module, "fit_plane", spy)
+    ff = flight_frames(sim_flight)
+    frames = open_frames(sim_flight / "frames", fps=30.0)
+    vo = VisualOdometry(ff.flight.camera)
+    gt = ff.gt_world_T_cam
+    ratio = []
+    for k in range(len(ff.times)):
+        out = vo.track(frames.read(k + 1), ff.times[k], None, float(ff.baro_alt[k]))
+        if out.relative is not None:
+            rel_gt = inv_T(gt[k - 1]) @ gt[k]
+            ratio.append(
+                np.linalg.norm(out.relative.prev_T_cur[:3, 3]) / np.linalg.norm(rel_gt[:3, 3])
+            )
+    assert fits and fits[-1] is not None and fits[-1][2].mean() > 0.3  # the plane was used
+    assert len(ratio) > 20 and abs(np.median(ratio) - 1.0) < 0.08  # 4 % off on this flight
