@@ -31,12 +31,10 @@ import numpy as np
 
 from eyesky.backend.estimator import (
     Estimator,
-    FrameEstimate,
     batch_estimate,
     batch_graph,
 )
 from eyesky.backend.keys import G, P, Q, V, X
-from eyesky.backend.measurements import FrameMeasurements
 from eyesky.config import EstimatorConfig, PipelineConfig
 from eyesky.evaluation.localization import LocalizationResult, evaluate_localization
 from eyesky.evaluation.table2 import (
@@ -49,7 +47,7 @@ from eyesky.io.detections import read_ground_truth, read_tracks
 from eyesky.io.flight import load_flight
 from eyesky.io.outputs import attach_world, read_measurements, read_objects_3d, read_tum
 from eyesky.pipeline import run_flight
-from eyesky.records import Boxes, Trajectory
+from eyesky.records import Boxes, FrameEstimate, FrameMeasurements, Trajectory
 from eyesky.sim import simulate_flight
 from eyesky.sim.oracle import add_oracle_observations, cell_of, cell_plane, match_to_truth
 from eyesky.sim.terrain import Terrain

@@ -26,10 +26,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from eyesky.backend.estimator import Estimator
-from eyesky.backend.measurements import FrameMeasurements, TrackObservation
 from eyesky.config import EstimatorConfig
 from eyesky.frames import world_R_cam
-from eyesky.records import Camera
+from eyesky.records import Camera, FrameMeasurements, TrackObservation
 
 CAMERA = Camera.from_hfov(960, 540, 75.0)
 

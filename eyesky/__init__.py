@@ -66,7 +66,7 @@ def __getattr__(name: str):  # lazy: importing eyesky stays cheap (no cv2/gtsam/
 
         return getattr(estimator, name)
     if name == "FrameMeasurements":
-        from eyesky.backend.measurements import FrameMeasurements
+        from eyesky.records import FrameMeasurements
 
         return FrameMeasurements
     if name == "evaluate_run":

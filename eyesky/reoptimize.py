@@ -8,19 +8,20 @@ optionally with other estimator settings, into a new run folder.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from pathlib import Path
 
 import numpy as np
 
+from eyesky import __version__
 from eyesky.backend.estimator import batch_estimate
-from eyesky.backend.measurements import FrameMeasurements
 from eyesky.config import PipelineConfig, to_dict
 from eyesky.errors import EyeskyError
-from eyesky.io.outputs import RunWriter, read_json, read_measurements
-from eyesky.pipeline import RunResult, ground_json, write_estimate
-from eyesky.records import Camera, GeoPoint
+from eyesky.frontend.ground import GroundConfig
+from eyesky.io.outputs import RunResult, RunWriter, ground_map, read_measurements, read_summary
+from eyesky.records import FrameMeasurements, GeoPoint
 
 logger = logging.getLogger(__name__)
 
@@ -35,49 +36,41 @@ def reoptimize(
     if run.resolve() == out.resolve():
         raise EyeskyError(out, "the output folder must differ from the run being re-optimised")
     tic = time.perf_counter()
-    summary = read_json(run / "summary.json")
-    if "camera" not in summary:
-        raise EyeskyError(
-            run / "summary.json", "no camera intrinsics (run made by an older eyesky?)"
-        )
-    try:
-        camera = Camera(
-            **{**summary["camera"], "distortion": tuple(summary["camera"]["distortion"])}
-        )
-    except (TypeError, KeyError) as e:
-        raise EyeskyError(run / "summary.json", f"bad camera entry ({e})") from None
-    home_t = (summary.get("telemetry") or {}).get("home")
-    home = GeoPoint(*home_t) if home_t else None
+    source = read_summary(run / "summary.json")
+    home = GeoPoint(*source.telemetry.home) if source.telemetry and source.telemetry.home else None
     frames = [FrameMeasurements.from_json(d) for d in read_measurements(run / "measurements.jsonl")]
     if not frames:
         raise EyeskyError(run / "measurements.jsonl", "holds no measurements")
     t_load = time.perf_counter() - tic
-    finals = batch_estimate(camera, frames, config.estimator)
+    finals = batch_estimate(source.camera, frames, config.estimator)
     t_solve = time.perf_counter() - tic - t_load
-    times = [f.time for f in frames]
-    ground = next((list(f.ground) for f in reversed(finals) if f.ground), [])
+    times = np.array([f.time for f in frames])
     tracks = {o.id for f in finals for o in f.objects}
     with RunWriter(out) as writer:
         for m, fe in zip(frames, finals, strict=True):
-            writer.measurements(m.to_json())
-            write_estimate(writer, fe, home)
-        writer.ground(ground_json(config, np.array(times), ground))
+            writer.measurement(m)
+            writer.estimate(fe, home)
+        flat = config.localizer.ground_height if config.localizer.method == "flat" else None
+        writer.ground(ground_map(writer.ground_planes, times, GroundConfig().cell_m, flat))
         total = time.perf_counter() - tic
         minutes = (times[-1] - times[0]) / 60.0 if len(times) > 1 else 0.0
         writer.summary(
-            {
-                **{k: summary[k] for k in ("flight", "camera", "telemetry") if k in summary},
-                "status": "complete",
-                "source_run": str(run.resolve()),
-                "mode": "reoptimize (batch LM)",
-                "frames_done": len(frames),
-                "frames_total": len(frames),
-                "frames_written": len(finals),
-                "tracks": len(tracks),
-                "timings_s": {"load": t_load, "solve": t_solve, "total": total},
-                "seconds_per_minute_of_flight": total / minutes if minutes > 0 else None,
-                "config": to_dict(config),
-            }
+            dataclasses.replace(
+                source,
+                eyesky_version=__version__,
+                status="complete",
+                error=None,
+                source_run=str(run.resolve()),
+                mode="reoptimize (batch LM)",
+                frames_done=len(frames),
+                frames_total=len(frames),
+                frames_written=writer.last_frame,
+                tracks=len(tracks),
+                estimator=None,
+                timings_s={"load": t_load, "solve": t_solve, "total": total},
+                seconds_per_minute_of_flight=total / minutes if minutes > 0 else None,
+                config=to_dict(config),
+            )
         )
     logger.info("re-optimised %d frames in %.1f s", len(frames), time.perf_counter() - tic)
     return RunResult(

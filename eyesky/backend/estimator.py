@@ -34,54 +34,22 @@ import numpy as np
 from eyesky import factors
 from eyesky.backend.keyframes import Keyframer, interpolate_pose
 from eyesky.backend.keys import B, G, P, Q, V, X
-from eyesky.backend.measurements import FrameMeasurements, GroundObservation, TrackObservation
 from eyesky.config import EstimatorConfig
-from eyesky.records import Array, Camera
+from eyesky.records import (
+    Array,
+    Camera,
+    FrameEstimate,
+    FrameMeasurements,
+    GroundObservation,
+    GroundPlane,
+    ObjectState,
+    TrackObservation,
+)
 
 logger = logging.getLogger(__name__)
 
 # Birth velocity sigma multipliers by class: vehicles may already be moving fast when first seen.
 _BIRTH_SCALE = {"car": 5.0, "van": 5.0, "truck": 5.0, "bus": 5.0, "motor": 4.0, "bicycle": 2.0}
-
-
-@dataclass(frozen=True)
-class ObjectState:
-    """One object at one frame, as estimated.
-
-    ``world_p``: (3,) ground point [m]; ``covariance``: (3, 3) [m²] or None; ``velocity``: (3,)
-    [m/s]; ``range_m``: camera centre -> object [m]; ``ltwh``/``score``: the tracked box.
-    """
-
-    id: int
-    category: str
-    world_p: Array
-    covariance: Array | None
-    velocity: Array
-    range_m: float
-    ltwh: Array
-    score: float
-
-
-@dataclass(frozen=True)
-class GroundPlane:
-    """A ground region's plane: up-normal ``world_n`` (3,), a point on it ``world_point`` (3,),
-    ``covariance`` (3, 3) of (tilt about east, tilt about north [rad], height [m]) or None."""
-
-    region: int
-    world_n: Array
-    world_point: Array
-    covariance: Array | None
-
-
-@dataclass(frozen=True)
-class FrameEstimate:
-    """The estimate of one frame when it became final."""
-
-    frame: int
-    time: float
-    world_T_cam: Array | None  # (4, 4)
-    objects: tuple[ObjectState, ...]
-    ground: tuple[GroundPlane, ...] = ()
 
 
 @dataclass

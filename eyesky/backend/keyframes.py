@@ -23,8 +23,7 @@ from dataclasses import dataclass, replace
 import gtsam
 import numpy as np
 
-from eyesky.backend.measurements import FrameMeasurements, RelativePose
-from eyesky.records import Array
+from eyesky.records import Array, FrameMeasurements, RelativePose
 
 
 def compose_relative(a: RelativePose, b: RelativePose) -> RelativePose:

@@ -29,14 +29,23 @@ from pathlib import Path
 
 import numpy as np
 
-from eyesky.backend.estimator import Estimator, FrameEstimate, ObjectState, batch_estimate
-from eyesky.backend.measurements import FrameMeasurements, TrackObservation
+from eyesky.backend.estimator import Estimator, batch_estimate
 from eyesky.config import PipelineConfig
 from eyesky.evaluation.localization import ErrorStats, LocalizationResult, evaluate_localization
 from eyesky.io.detections import read_ground_truth
 from eyesky.io.flight import load_flight
 from eyesky.io.outputs import attach_world, read_measurements, read_objects_3d, read_tum
-from eyesky.records import Array, Boxes, Camera, Trajectory, category_name
+from eyesky.records import (
+    Array,
+    Boxes,
+    Camera,
+    FrameEstimate,
+    FrameMeasurements,
+    ObjectState,
+    TrackObservation,
+    Trajectory,
+    category_name,
+)
 
 logger = logging.getLogger(__name__)
 

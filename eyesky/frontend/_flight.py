@@ -1,20 +1,18 @@
 """Frame-rate telemetry of a flight folder for the frontends' tests and benchmarks.
 
-The pipeline samples telemetry itself; this is the same sampling (attitude and barometer
-interpolated at each frame's log time, camera orientation from the mount) for code that runs a
-frontend over a flight without the pipeline.
+The same sampling as the pipeline's (:func:`eyesky.io.flight.frame_telemetry`), with the camera
+orientation per frame and the true poses, for code that runs a frontend over a flight without
+the pipeline.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from eyesky.frontend.flatground import Mount, camera_state
-from eyesky.io.flight import Flight, load_flight
+from eyesky.io.flight import Flight, frame_telemetry, load_flight
 from eyesky.io.outputs import read_tum
 from eyesky.records import Array
 
@@ -37,27 +35,13 @@ def flight_frames(flight_dir: str | Path, n_frames: int | None = None) -> Flight
     from eyesky.io.video import open_frames
 
     fl = load_flight(flight_dir)
-    m = fl.manifest
-    frames = open_frames(fl.root / m.video, fps=m.fps)
+    frames = open_frames(fl.root / fl.manifest.video, fps=fl.manifest.fps)
     n = len(frames) if n_frames is None else min(n_frames, len(frames))
-    times = np.arange(n) / frames.fps
-    log_t = m.first_frame_time + times
-    tel = fl.telemetry
-    att = tel.attitude.at(log_t) if tel.attitude is not None else np.full((n, 3), np.nan)
-    if tel.baro is not None:
-        baro = tel.baro.at(log_t)[:, tel.baro.columns.index("alt")]
-    else:
-        baro = np.full(n, np.nan)
-    mount = Mount(
-        m.mount.mode,
-        math.radians(m.mount.roll_deg),
-        math.radians(m.mount.pitch_deg),
-        math.radians(m.mount.yaw_deg),
-    )
+    tel = frame_telemetry(fl, n, frames.fps)
     R = np.full((n, 3, 3), np.nan)
-    for k in range(n):
-        if np.all(np.isfinite(att[k])):
-            R[k] = camera_state(att[k], float(baro[k]), None, mount).world_R_cam
+    for i in range(n):
+        if np.all(np.isfinite(tel.attitude[i])):
+            R[i] = tel.state(i).world_R_cam
     gt = None
     tum = fl.root / "gt" / "camera.tum"
     if tum.is_file():
@@ -66,4 +50,4 @@ def flight_frames(flight_dir: str | Path, n_frames: int | None = None) -> Flight
         gt[:, :3, :3] = traj.world_R_cam
         gt[:, :3, 3] = traj.world_p_cam
         gt = gt[:n]
-    return FlightFrames(fl, R, baro, times, gt)
+    return FlightFrames(fl, R, tel.baro_alt, tel.times, gt)

@@ -15,58 +15,11 @@ noisy): every later stage is measured against it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from eyesky.config import LocalizerConfig
-from eyesky.frames import world_R_cam
-from eyesky.records import Array, Camera
-
-
-@dataclass(frozen=True)
-class Mount:
-    """Camera mount angles [rad] and mode (``gimbal`` or ``fixed``), see :mod:`eyesky.frames`."""
-
-    mode: str
-    roll: float
-    pitch: float
-    yaw: float
-
-
-@dataclass(frozen=True)
-class CameraState:
-    """The camera pose at one instant, from telemetry.
-
-    ``world_R_cam``: (3, 3); ``world_p_cam``: (3,) [m].
-
-    ``valid``: False when a needed telemetry kind had no sample at this time.
-    """
-
-    world_R_cam: Array
-    world_p_cam: Array
-    valid: bool
-
-
-def camera_state(
-    attitude: Array | None, baro_alt: float | None, gps_en: Array | None, mount: Mount
-) -> CameraState:
-    """Camera pose from one telemetry sample.
-
-    ``attitude``: (3,) roll, pitch, yaw [rad] or None/NaN.  ``baro_alt``: height above the
-    barometer zero [m].  ``gps_en``: (2,) east, north [m] (None without GPS: the camera stays
-    above the origin, FORMATS.md).
-    """
-    valid = True
-    if attitude is None or not np.all(np.isfinite(attitude)):
-        valid = False
-        attitude = np.zeros(3)
-    R = world_R_cam(*attitude, mount.roll, mount.pitch, mount.yaw, mount.mode)
-    if baro_alt is None or not math.isfinite(baro_alt):
-        valid = False
-        baro_alt = math.nan
-    en = np.zeros(2) if gps_en is None or not np.all(np.isfinite(gps_en)) else np.asarray(gps_en)
-    return CameraState(R, np.array([en[0], en[1], baro_alt]), valid)
+from eyesky.records import Array, Camera, CameraState
 
 
 def backproject_flat(

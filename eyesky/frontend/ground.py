@@ -26,12 +26,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from eyesky.backend.measurements import GroundObservation
 from eyesky.frontend._geometry import inv_T, transform
 from eyesky.frontend._plane import fit_plane
 from eyesky.frontend.depth import DepthConfig, patch_depths
 from eyesky.frontend.vo import to_gray
-from eyesky.records import Array, Boxes, Camera
+from eyesky.records import Array, Boxes, Camera, GroundObservation
+from eyesky.regions import cell_extent, region_cell, region_of
 
 __all__ = [
     "GroundConfig",
@@ -42,32 +42,6 @@ __all__ = [
     "region_cell",
     "region_of",
 ]
-
-
-def region_of(ix: int, iy: int) -> int:
-    """A cell's region id (>= 1; 0 stays the take-off ground's) — as the oracle's."""
-    return 1 + (ix + 5000) * 10000 + (iy + 5000)
-
-
-def region_cell(region: int) -> tuple[int, int]:
-    """The cell ``(ix, iy)`` of a region id: the inverse of :func:`region_of`.
-
-    Cell ``(ix, iy)`` covers east ``[ix, ix + 1) · cell_m``, north ``[iy, iy + 1) · cell_m``.
-    Region 0 (the take-off ground) is no cell: ``ValueError``.
-    """
-    if region < 1:
-        raise ValueError(f"region {region} is no ground cell (cells are >= 1; 0 is take-off)")
-    ix, iy = divmod(region - 1, 10000)
-    return ix - 5000, iy - 5000
-
-
-def cell_extent(region: int, cell_m: float) -> tuple[float, float, float, float]:
-    """A region's cell as ``(east_min, north_min, east_max, north_max)`` [m] (world ENU).
-
-    ``cell_m``: the cell side [m] (:attr:`GroundConfig.cell_m`).  ``ValueError`` for region 0.
-    """
-    ix, iy = region_cell(region)
-    return (ix * cell_m, iy * cell_m, (ix + 1) * cell_m, (iy + 1) * cell_m)
 
 
 @dataclass(frozen=True)

@@ -51,7 +51,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from eyesky.backend.measurements import RelativePose
 from eyesky.frontend._depthfilter import Seeds, inverse_depth_tau2
 from eyesky.frontend._geometry import (
     inv_T,
@@ -64,7 +63,7 @@ from eyesky.frontend._geometry import (
 )
 from eyesky.frontend._image import patch_offsets, sample
 from eyesky.frontend._plane import fit_plane
-from eyesky.records import Array, Camera
+from eyesky.records import Array, Camera, RelativePose
 
 logger = logging.getLogger(__name__)
 

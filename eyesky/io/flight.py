@@ -8,9 +8,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
+
 from eyesky.config import from_dict, load_yaml
 from eyesky.errors import FlightError
-from eyesky.records import Boxes, Camera, Flight
+from eyesky.frames import world_R_cam
+from eyesky.records import Array, Boxes, Camera, CameraState, Mount, Telemetry
 
 logger = logging.getLogger(__name__)
 
@@ -66,6 +69,17 @@ class Manifest:
     camera: CameraSpec = field(default_factory=CameraSpec)
     mount: MountSpec = field(default_factory=MountSpec)
     baro: BaroSpec = field(default_factory=BaroSpec)
+
+
+@dataclass(frozen=True)
+class Flight:
+    """A loaded flight folder (see :func:`load_flight`)."""
+
+    root: Path
+    manifest: Manifest
+    camera: Camera
+    telemetry: Telemetry
+    detections: Boxes
 
 
 # Telemetry-free defaults a user is most likely to omit: hfov of a typical drone camera.
@@ -152,3 +166,86 @@ def load_flight(flight_dir: str | Path, allow_empty_detections: bool = True) -> 
             len(frames),
         )
     return Flight(root=root, manifest=m, camera=camera, telemetry=telemetry, detections=detections)
+
+
+# --- telemetry at the video's frames: what every stage reads per frame ----------------------
+
+
+def mount_of(m: Manifest) -> Mount:
+    """The manifest's camera mount in radians."""
+    return Mount(
+        m.mount.mode,
+        math.radians(m.mount.roll_deg),
+        math.radians(m.mount.pitch_deg),
+        math.radians(m.mount.yaw_deg),
+    )
+
+
+def camera_state(
+    attitude: Array | None, baro_alt: float | None, gps_en: Array | None, mount: Mount
+) -> CameraState:
+    """Camera pose from one telemetry sample.
+
+    ``attitude``: (3,) roll, pitch, yaw [rad] or None/NaN.  ``baro_alt``: height above the
+    barometer zero [m].  ``gps_en``: (2,) east, north [m] (None without GPS: the camera stays
+    above the origin, FORMATS.md).
+    """
+    valid = True
+    if attitude is None or not np.all(np.isfinite(attitude)):
+        valid = False
+        attitude = np.zeros(3)
+    R = world_R_cam(*attitude, mount.roll, mount.pitch, mount.yaw, mount.mode)
+    if baro_alt is None or not math.isfinite(baro_alt):
+        valid = False
+        baro_alt = math.nan
+    en = np.zeros(2) if gps_en is None or not np.all(np.isfinite(gps_en)) else np.asarray(gps_en)
+    return CameraState(R, np.array([en[0], en[1], baro_alt]), valid)
+
+
+@dataclass(frozen=True)
+class FrameTelemetry:
+    """A flight's telemetry interpolated at each video frame (vectorised once, read per frame).
+
+    Frame ``k`` (1-based) is row ``k - 1``.  ``times``: (N,) video time [s] (the log time is
+    ``first_frame_time + times``); ``attitude``: (N, 3) roll, pitch, yaw [rad]; ``baro_alt``:
+    (N,) [m]; ``gps_enu``: (N, 3) [m]; NaN where the log has no sample.
+    """
+
+    times: Array
+    attitude: Array
+    baro_alt: Array
+    gps_enu: Array
+    mount: Mount
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def state(self, i: int) -> CameraState:
+        """The camera pose from telemetry at row ``i`` (frame ``i + 1``)."""
+        return camera_state(self.attitude[i], self.baro_alt[i], self.gps_enu[i, :2], self.mount)
+
+    @property
+    def missing(self) -> np.ndarray:
+        """Rows (0-based) without a barometer or attitude sample: no 3D there."""
+        return np.flatnonzero(
+            ~np.isfinite(self.baro_alt) | ~np.all(np.isfinite(self.attitude), axis=1)
+        )
+
+
+def frame_telemetry(flight: Flight, n_frames: int, fps: float) -> FrameTelemetry:
+    """Telemetry at the first ``n_frames`` frames of ``flight`` (video at ``fps``)."""
+    times = np.arange(n_frames) / fps
+    log_t = flight.manifest.first_frame_time + times
+    tel = flight.telemetry
+    n = n_frames
+    att = tel.attitude.at(log_t) if tel.attitude is not None else np.full((n, 3), np.nan)
+    if tel.baro is not None:
+        baro = tel.baro.at(log_t)[:, tel.baro.columns.index("alt")]
+    else:
+        baro = np.full(n, np.nan)
+    if tel.gps is not None and len(tel.gps) > 1:
+        idx = [tel.gps.columns.index(c) for c in ("east", "north", "up")]
+        gps = tel.gps.at(log_t)[:, idx]
+    else:
+        gps = np.full((n, 3), np.nan)
+    return FrameTelemetry(times, att, baro, gps, mount_of(flight.manifest))

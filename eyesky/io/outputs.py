@@ -8,19 +8,33 @@ is rewritten atomically (temp file + rename) as the run progresses.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TextIO, cast, get_args
 
 import numpy as np
 
 from eyesky.errors import EyeskyError
+from eyesky.frames import enu_to_geodetic
 from eyesky.io.detections import format_track_row
-from eyesky.records import Boxes, Trajectory, category_name
+from eyesky.records import (
+    CATEGORY_IDS,
+    Boxes,
+    Camera,
+    EstimatorSummary,
+    FrameEstimate,
+    FrameMeasurements,
+    GeoPoint,
+    GroundPlane,
+    Trajectory,
+    category_name,
+)
+from eyesky.regions import cell_extent
 
 OBJECTS_HEADER = (
     "frame,time,id,class,east,north,up,sigma_east,sigma_north,sigma_up,range_m,lat,lon,alt"
@@ -405,6 +419,33 @@ class GroundMap:
         return cls(cast(GroundModel, model), tuple(out))
 
 
+def ground_map(
+    planes: tuple[GroundPlane, ...], times: np.ndarray, cell_m: float, flat: float | None = None
+) -> GroundMap:
+    """``ground.json`` over the video times ``times`` [s]: the estimator's latest planes, each
+    over its region's cell of side ``cell_m`` [m] (the take-off ground, region 0, everywhere),
+    or the flat ground at up ``flat`` (default 0) [m] when ``flat`` is given or there are no
+    planes."""
+    t0, t1 = (float(times[0]), float(times[-1])) if len(times) else (0.0, 0.0)
+    if flat is not None or not planes:
+        return GroundMap.flat(flat or 0.0, t0, t1)
+    return GroundMap(
+        "local_planes",
+        tuple(
+            GroundPlaneRecord(
+                p.region,
+                t0,
+                t1,
+                p.world_n,
+                p.world_point,
+                p.covariance,
+                None if p.region == 0 else cell_extent(p.region, cell_m),
+            )
+            for p in planes
+        ),
+    )
+
+
 def write_ground(path: str | Path, ground: GroundMap) -> None:
     """Write ``ground.json`` atomically (temp file + rename)."""
     write_json_atomic(path, ground.to_json())
@@ -507,6 +548,10 @@ class RunWriter:
             self._files[name] = open(self.out / name, "w", encoding="utf-8")
         self._files["objects.csv"].write(OBJECTS_HEADER + "\n")
         self.frames_written = 0
+        #: the frame number of the last estimate written (0: none yet)
+        self.last_frame = 0
+        #: the ground planes of the last estimate that carried any
+        self.ground_planes: tuple[GroundPlane, ...] = ()
 
     def __enter__(self) -> RunWriter:
         return self
@@ -546,17 +591,62 @@ class RunWriter:
             f.flush()
         self.frames_written += 1
 
+    def estimate(self, fe: FrameEstimate, home: GeoPoint | None) -> None:
+        """Append one final frame estimate: its tracks (``tracks.txt``), objects with 3D
+        (``objects.csv``; lat/lon/alt when ``home`` is known) and camera (``camera.tum``)."""
+        objs = fe.objects
+        world = np.array([o.world_p for o in objs]).reshape(-1, 3)
+        boxes = Boxes.from_arrays(
+            frame=np.full(len(objs), fe.frame),
+            ltwh=np.array([o.ltwh for o in objs]).reshape(-1, 4),
+            id=[o.id for o in objs],
+            score=[o.score for o in objs],
+            category=[CATEGORY_IDS.get(o.category, -1) for o in objs],
+            world=world,
+        )
+        geo = enu_to_geodetic(world, home.as_tuple()) if home is not None and len(world) else None
+        rows = [
+            ObjectEstimate(
+                frame=fe.frame,
+                time=fe.time,
+                id=o.id,
+                category=o.category,
+                world_p_obj=o.world_p,
+                sigma=np.sqrt(np.diag(o.covariance))
+                if o.covariance is not None
+                else np.full(3, np.nan),
+                range_m=o.range_m,
+                geodetic=None if geo is None else tuple(geo[j]),
+            )
+            for j, o in enumerate(objs)
+            if np.all(np.isfinite(o.world_p))
+        ]
+        cam = None
+        if fe.world_T_cam is not None:
+            q = Trajectory.from_matrices(
+                [fe.time], fe.world_T_cam[None, :3, :3], fe.world_T_cam[None, :3, 3]
+            )
+            cam = (fe.time, fe.world_T_cam[:3, 3], q.world_q_cam[0])
+        self.frame(boxes, rows, cam, None)
+        self.last_frame = fe.frame
+        if fe.ground:
+            self.ground_planes = tuple(fe.ground)
+
+    def measurement(self, m: FrameMeasurements) -> None:
+        """Append one frame's measurements to ``measurements.jsonl`` and flush."""
+        self.measurements(m.to_json())
+
     def measurements(self, record: dict[str, Any]) -> None:
         """Append one frame's measurement record to ``measurements.jsonl`` and flush."""
         f = self._files["measurements.jsonl"]
         f.write(json.dumps(clean_json(record), default=_json_default) + "\n")
         f.flush()
 
-    def ground(self, data: Any) -> None:
-        write_json_atomic(self.out / "ground.json", clean_json(data))
+    def ground(self, ground: GroundMap) -> None:
+        write_ground(self.out / "ground.json", ground)
 
-    def summary(self, data: Any) -> None:
-        write_json_atomic(self.out / "summary.json", clean_json(data))
+    def summary(self, summary: RunSummary) -> None:
+        write_summary(self.out / "summary.json", summary)
 
     def close(self) -> None:
         for f in self._files.values():
@@ -564,22 +654,185 @@ class RunWriter:
         self._files = {}
 
 
+# --- summary.json: what a run did -----------------------------------------------------------
+
+RunStatus = Literal["running", "complete", "failed", "interrupted"]
+
+
+@dataclass(frozen=True)
+class TelemetrySummary:
+    """What the flight log held: its path, samples per kind, home (lat, lon, alt) or None."""
+
+    source: str
+    baro: int
+    attitude: int
+    gps: int
+    home: tuple[float, float, float] | None
+    frames_without_telemetry: int
+
+
+@dataclass(frozen=True)
+class ComponentsSummary:
+    """Which components ran (None: off)."""
+
+    vo: str | None
+    ground: str | None
+    vo_frames_lost: int
+    tracker: str
+    localizer: str
+    camera: str
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """``summary.json`` (FORMATS.md "A run"): how far a run got, what ran, how fast.
+
+    ``timings_s``: seconds per stage plus ``total``; ``summary.json`` adds ``fps`` (frames per
+    second end to end and per stage) and ``last_frame`` (= ``frames_written``, the last frame
+    written).  ``eyesky run`` and ``eyesky reoptimize`` write it; ``source_run`` and
+    ``seconds_per_minute_of_flight`` are reoptimize's.
+    """
+
+    flight: str
+    status: RunStatus
+    mode: str
+    frames_done: int
+    frames_total: int
+    frames_written: int
+    tracks: int
+    camera: Camera
+    config: dict[str, Any]
+    timings_s: dict[str, float] = field(default_factory=dict)
+    error: str | None = None
+    detections: int | None = None
+    telemetry: TelemetrySummary | None = None
+    components: ComponentsSummary | None = None
+    estimator: EstimatorSummary | None = None
+    source_run: str | None = None
+    seconds_per_minute_of_flight: float | None = None
+    eyesky_version: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        for name in ("camera", "telemetry", "components", "estimator"):
+            v = d[name]
+            d[name] = None if v is None else dataclasses.asdict(v)
+        if d["telemetry"] is not None and d["telemetry"]["home"] is not None:
+            d["telemetry"]["home"] = list(d["telemetry"]["home"])
+        d["camera"]["distortion"] = list(self.camera.distortion)
+        d["last_frame"] = self.frames_written
+        total = self.timings_s.get("total", 0.0)
+        done = self.frames_done
+        stages = {k: v for k, v in self.timings_s.items() if k not in ("load", "total")}
+        d["fps"] = {
+            "end_to_end": done / total if total > 0 else None,
+            **{k: (done / v if v > 0 else None) for k, v in stages.items()},
+        }
+        for name in ("source_run", "seconds_per_minute_of_flight"):
+            if d[name] is None:
+                del d[name]
+        return d
+
+    @classmethod
+    def from_json(cls, d: Any) -> RunSummary:
+        """The summary from ``summary.json``'s object; ``ValueError`` naming the bad key."""
+        if not isinstance(d, dict):
+            raise ValueError(f"must be a JSON object, got {type(d).__name__}")
+        if "camera" not in d:
+            raise ValueError("no camera intrinsics (run made by an older eyesky?)")
+        try:
+            cam = d["camera"]
+            camera = Camera(**{**cam, "distortion": tuple(cam.get("distortion", ()))})
+        except (TypeError, KeyError) as e:
+            raise ValueError(f"bad camera entry ({e})") from None
+
+        def sub(name: str, kind: type) -> Any:
+            v = d.get(name)
+            if v is None:
+                return None
+            try:
+                if kind is TelemetrySummary and v.get("home") is not None:
+                    v = {**v, "home": tuple(float(x) for x in v["home"])}
+                return kind(**v)
+            except (TypeError, AttributeError) as e:
+                raise ValueError(f"bad {name} entry ({e})") from None
+
+        names = {f.name for f in dataclasses.fields(cls)} - {
+            "camera",
+            "telemetry",
+            "components",
+            "estimator",
+        }
+        try:
+            return cls(
+                **{k: d[k] for k in names if k in d},
+                camera=camera,
+                telemetry=sub("telemetry", TelemetrySummary),
+                components=sub("components", ComponentsSummary),
+                estimator=sub("estimator", EstimatorSummary),
+            )
+        except TypeError as e:
+            raise ValueError(f"missing key ({e})") from None
+
+
+def write_summary(path: str | Path, summary: RunSummary) -> None:
+    """Write ``summary.json`` atomically (temp file + rename)."""
+    write_json_atomic(path, clean_json(summary.to_json()))
+
+
+def read_summary(path: str | Path) -> RunSummary:
+    """Read ``summary.json``; :class:`EyeskyError` naming the file and the problem if bad."""
+    data = read_json(path)
+    try:
+        return RunSummary.from_json(data)
+    except ValueError as e:
+        raise EyeskyError(path, f"not a run summary: {e}") from None
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a run did: where it wrote, how far it got, and how fast."""
+
+    out_dir: Path
+    frames_done: int
+    frames_total: int
+    tracks: int
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def complete(self) -> bool:
+        return self.frames_done == self.frames_total
+
+    @property
+    def fps(self) -> float:
+        total = self.timings_s.get("total", math.nan)
+        return self.frames_done / total if total > 0 else math.nan
+
+
 __all__ = [
     "GROUND_COVARIANCE_AXES",
     "GroundMap",
     "GroundModel",
     "GroundPlaneRecord",
+    "ComponentsSummary",
     "ObjectEstimate",
+    "RunResult",
+    "RunStatus",
+    "RunSummary",
     "RunWriter",
+    "TelemetrySummary",
     "attach_world",
+    "ground_map",
     "read_ground",
     "read_json",
     "read_measurements",
     "read_objects",
     "read_objects_3d",
+    "read_summary",
     "read_tum",
     "write_ground",
     "write_json_atomic",
     "write_objects_3d",
+    "write_summary",
     "write_tum",
 ]

@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from eyesky.backend.measurements import FrameMeasurements, GroundObservation, RelativePose
 from eyesky.io.detections import read_ground_truth
 from eyesky.io.flight import load_flight
 from eyesky.io.outputs import attach_world, read_objects_3d, read_tum
-from eyesky.records import Array, Boxes
+from eyesky.records import Array, Boxes, FrameMeasurements, GroundObservation, RelativePose
+from eyesky.regions import region_of
 from eyesky.sim.terrain import Terrain
 from eyesky.tracking.iou import iou_matrix
 
@@ -67,11 +67,6 @@ def cell_plane(terrain: Terrain, ix: int, iy: int, cell_m: float) -> tuple[Array
     n /= np.linalg.norm(n)
     cx, cy = float(X.mean()), float(Y.mean())
     return n, np.array([cx, cy, a * cx + b * cy + c])
-
-
-def region_of(ix: int, iy: int) -> int:
-    """A cell's region id (>= 1; 0 stays the take-off ground's)."""
-    return 1 + (ix + 5000) * 10000 + (iy + 5000)
 
 
 def match_to_truth(ltwh: Array, gt_frame: Boxes | None, iou_threshold: float = 0.5) -> int | None:

@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 
-from eyesky.backend.measurements import FrameMeasurements, GroundObservation, TrackObservation
 from eyesky.frames import world_R_cam
-from eyesky.records import Camera
+from eyesky.records import Camera, FrameMeasurements, GroundObservation, TrackObservation
 
 CAMERA = Camera.from_hfov(960, 540, 75.0)
 

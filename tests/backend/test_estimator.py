@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from eyesky.backend.estimator import Estimator, batch_estimate
-from eyesky.backend.measurements import FrameMeasurements
 from eyesky.config import EstimatorConfig
+from eyesky.records import FrameMeasurements
 
 sys.path.insert(0, str(Path(__file__).parent))
 from synthetic import CAMERA, world  # noqa: E402

@@ -6,7 +6,7 @@ import gtsam
 import numpy as np
 
 from eyesky.backend.keyframes import Keyframer, compose_relative, interpolate_pose
-from eyesky.backend.measurements import FrameMeasurements, GroundObservation, RelativePose
+from eyesky.records import FrameMeasurements, GroundObservation, RelativePose
 
 
 def _pose(rng, rot=0.2, trans=1.0):

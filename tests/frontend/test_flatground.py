@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from eyesky.config import LocalizerConfig
-from eyesky.frontend.flatground import Mount, backproject_flat, camera_state
-from eyesky.records import Camera
+from eyesky.frontend.flatground import backproject_flat
+from eyesky.io.flight import camera_state
+from eyesky.records import Camera, Mount
 
 
 def test_backprojection_recovers_ground_points(rng):

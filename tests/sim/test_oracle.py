@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from eyesky.backend.measurements import FrameMeasurements
 from eyesky.io.outputs import read_measurements, read_tum
 from eyesky.pipeline import run_flight
+from eyesky.records import FrameMeasurements
 from eyesky.sim import Terrain, simulate_flight
 from eyesky.sim.oracle import OracleNoise, add_oracle_observations, cell_plane
 

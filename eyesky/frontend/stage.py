@@ -1,0 +1,150 @@
+"""The frontend as a run stage: images -> camera motion (VO) and ground planes -> measurements.
+
+Per frame, :meth:`Frontend.track` runs the semi-direct VO (:mod:`eyesky.frontend.vo`) and
+:meth:`Frontend.ground` the multi-view ground planes under the frame's detections
+(:mod:`eyesky.frontend.ground`); both are optional (``frontend.vo`` / ``frontend.ground``).
+The result, a :class:`FrameContext`, waits until the tracker has made the frame's tracks final;
+:meth:`Frontend.measure` then turns it and the tracks into the frame's
+:class:`~eyesky.records.FrameMeasurements` for the localiser.
+
+The VO's own world has ENU axes from the first attitude and its origin under the camera; it is
+moved onto the telemetry's ENU (by the GPS position where VO starts) so the ground cells
+(regions) are the world's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from eyesky.config import FrontendConfig
+from eyesky.frontend.ground import GroundConfig, GroundEstimator
+from eyesky.frontend.vo import VisualOdometry, VoConfig
+from eyesky.io.flight import FrameTelemetry
+from eyesky.records import (
+    Array,
+    Boxes,
+    Camera,
+    CameraState,
+    FrameMeasurements,
+    GroundObservation,
+    RelativePose,
+    TrackObservation,
+    category_name,
+)
+
+__all__ = ["FrameContext", "Frontend"]
+
+
+@dataclass(frozen=True)
+class FrameContext:
+    """What one frame measured before its tracks are final.
+
+    ``state``: the camera pose from telemetry; ``vo``: the VO step from the previous frame
+    (None: no VO, or lost); ``vo_pose``: (4, 4) world_T_cam from VO in the world's ENU, or None;
+    ``ground``: plane observations made at this frame.
+    """
+
+    frame: int
+    state: CameraState
+    vo: RelativePose | None = None
+    vo_pose: Array | None = None
+    ground: tuple[GroundObservation, ...] = ()
+
+
+class Frontend:
+    """``track(frame, image)`` -> ``ground(context, image, detections)`` -> (tracks final)
+    ``measure(context, tracks)``.  ``lost``: frames the VO reported lost."""
+
+    def __init__(self, camera: Camera, config: FrontendConfig, telemetry: FrameTelemetry) -> None:
+        self.camera = camera
+        self.telemetry = telemetry
+        self.vo: VisualOdometry | None = None
+        self.ground_estimator: GroundEstimator | None = None
+        self.lost = 0
+        self._offset: Array | None = None
+        if config.vo:
+            vo_config = dataclasses.replace(VoConfig(), max_features=config.vo_max_features)
+            self.vo = VisualOdometry(camera, vo_config)
+            if config.ground:
+                ground_config = dataclasses.replace(
+                    GroundConfig(), every=config.ground_every, window=config.ground_window
+                )
+                self.ground_estimator = GroundEstimator(camera, ground_config)
+
+    @property
+    def components(self) -> tuple[str | None, str | None]:
+        """What runs: (VO, ground) names for the run summary, None where off."""
+        return (
+            "svo" if self.vo is not None else None,
+            "mvs-planes" if self.ground_estimator is not None else None,
+        )
+
+    def track(self, frame: int, image: np.ndarray) -> FrameContext:
+        """Frame ``frame`` (1-based): its telemetry pose and its VO step and pose."""
+        i = frame - 1
+        tel = self.telemetry
+        state = tel.state(i)
+        if self.vo is None:
+            return FrameContext(frame, state)
+        baro = float(tel.baro_alt[i]) if np.isfinite(tel.baro_alt[i]) else None
+        vf = self.vo.track(
+            image, float(tel.times[i]), state.world_R_cam if state.valid else None, baro
+        )
+        if vf.status == "lost":
+            self.lost += 1
+        pose = vf.world_T_cam
+        if pose is None:
+            return FrameContext(frame, state, vf.relative)
+        if self._offset is None:
+            gps = tel.gps_enu[i]
+            xy = gps[:2] if np.all(np.isfinite(gps[:2])) else np.zeros(2)
+            self._offset = np.r_[xy - pose[:2, 3], 0.0]
+        pose = pose.copy()
+        pose[:3, 3] += self._offset
+        return FrameContext(frame, state, vf.relative, pose)
+
+    def ground(self, ctx: FrameContext, image: np.ndarray, boxes: Boxes) -> FrameContext:
+        """``ctx`` with the ground-plane observations under ``boxes`` (every ``ground_every``
+        frames; the detections, as the frame's tracks may come frames later)."""
+        if self.ground_estimator is None:
+            return ctx
+        obs = self.ground_estimator.observe(image, ctx.vo_pose, boxes)[0]
+        return dataclasses.replace(ctx, ground=obs)
+
+    def regions(self, world_T_cam: Array | None, boxes: Boxes) -> np.ndarray:
+        """The ground region (cell) under each box; 0 (the take-off ground) without a pose."""
+        if self.ground_estimator is None or world_T_cam is None or len(boxes) == 0:
+            return np.zeros(len(boxes), np.int64)
+        return np.asarray(self.ground_estimator.regions(world_T_cam, boxes), np.int64)
+
+    def measure(self, ctx: FrameContext, tracks: Boxes) -> FrameMeasurements:
+        """The frame's measurements once its tracks are final (and ``measurements.jsonl``'s
+        record): telemetry, the VO step, the planes, and each track's footpoint and region."""
+        i = ctx.frame - 1
+        tel = self.telemetry
+        att_ok = bool(np.all(np.isfinite(tel.attitude[i])))
+        uv = self.camera.undistort_points(tracks.bottom_centre)
+        regions = self.regions(ctx.vo_pose, tracks)
+        return FrameMeasurements(
+            frame=ctx.frame,
+            time=float(tel.times[i]),
+            world_R_cam=ctx.state.world_R_cam if att_ok else None,
+            baro_alt=float(tel.baro_alt[i]) if np.isfinite(tel.baro_alt[i]) else None,
+            gps_enu=tel.gps_enu[i].copy() if np.all(np.isfinite(tel.gps_enu[i])) else None,
+            tracks=tuple(
+                TrackObservation(
+                    int(tracks.id[j]),
+                    category_name(tracks.category[j]),
+                    uv[j],
+                    tracks.ltwh[j].copy(),
+                    float(tracks.score[j]),
+                    int(regions[j]),
+                )
+                for j in range(len(tracks))
+            ),
+            vo=ctx.vo,
+            ground=ctx.ground,
+        )
