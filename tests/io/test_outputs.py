@@ -10,22 +10,38 @@ from eyesky.errors import EyeskyError
 from eyesky.frontend.ground import cell_extent, region_of
 from eyesky.io.outputs import (
     GROUND_COVARIANCE_AXES,
+    ComponentsSummary,
     GroundMap,
     GroundPlaneRecord,
     ObjectEstimate,
+    RunSummary,
     RunWriter,
+    TelemetrySummary,
     attach_world,
+    clean_json,
+    ground_map,
     read_ground,
     read_json,
     read_measurements,
     read_objects,
     read_objects_3d,
+    read_summary,
     read_tum,
     write_ground,
+    write_json_atomic,
     write_objects_3d,
     write_tum,
 )
-from eyesky.records import Boxes, Trajectory
+from eyesky.records import (
+    Boxes,
+    Camera,
+    EstimatorSummary,
+    FrameEstimate,
+    GeoPoint,
+    GroundPlane,
+    ObjectState,
+    Trajectory,
+)
 
 
 def test_tum_round_trip(tmp_path, rng):
@@ -73,7 +89,7 @@ def test_run_writer_streams_and_reads_back(tmp_path):
         )
         # Written and flushed before close: a killed run keeps it.
         assert "1,1,1.00,2.00" in (out / "tracks.txt").read_text()
-        w.summary({"frames_done": 1, "bad": float("nan")})
+        write_json_atomic(out / "summary.json", clean_json({"frames_done": 1, "bad": np.nan}))
     objs = read_objects(out / "objects.csv")
     assert len(objs) == 1 and objs[0].category == "car" and np.isnan(objs[0].sigma).all()
     assert objs[0].geodetic is None and objs[0].range_m == pytest.approx(30.0)
@@ -223,3 +239,92 @@ def test_bad_ground_file_is_a_one_line_error_naming_it(tmp_path, text, message):
     assert "\n" not in str(e.value)
     with pytest.raises(EyeskyError, match="file not found"):
         read_ground(tmp_path / "nowhere.json")
+
+
+def _summary(**kw) -> RunSummary:
+    base = dict(
+        flight="/f",
+        status="complete",
+        mode="online",
+        frames_done=30,
+        frames_total=45,
+        frames_written=28,
+        tracks=3,
+        camera=Camera(480, 270, 300.0, 301.0, 239.5, 134.5, (0.1, 0.0, 0.0, 0.0, 0.0)),
+        config={"localizer": {"method": "joint"}},
+        timings_s={"load": 0.5, "vo": 1.5, "tracking": 0.0, "total": 3.0},
+        detections=99,
+        telemetry=TelemetrySummary("/f/t.tlog", 10, 20, 5, (47.0, 8.0, 400.0), 1),
+        components=ComponentsSummary("svo", None, 2, "tnt", "joint", "joint"),
+        estimator=EstimatorSummary(0, 1, 12.5, None),
+        eyesky_version="9.9",
+    )
+    return RunSummary(**{**base, **kw})
+
+
+def test_run_summary_round_trips(tmp_path):
+    s = _summary()
+    RunWriter(tmp_path / "run").summary(s)
+    assert read_summary(tmp_path / "run" / "summary.json") == s
+    d = read_json(tmp_path / "run" / "summary.json")
+    # What summary.json adds for its readers: frames per second, per stage and end to end.
+    assert d["fps"] == {"end_to_end": 10.0, "vo": 20.0, "tracking": None}
+    assert d["last_frame"] == 28 and d["telemetry"]["home"] == [47.0, 8.0, 400.0]
+    assert "source_run" not in d  # reoptimize's keys only when they are set
+    re = _summary(source_run="/r", seconds_per_minute_of_flight=2.0, estimator=None)
+    RunWriter(tmp_path / "re").summary(re)
+    assert read_summary(tmp_path / "re" / "summary.json") == re
+
+
+def test_a_bad_summary_is_one_clear_error(tmp_path):
+    p = tmp_path / "summary.json"
+    write_json_atomic(p, {"status": "complete"})
+    with pytest.raises(EyeskyError, match="summary.json.*no camera intrinsics"):
+        read_summary(p)
+    d = _summary().to_json()
+    del d["frames_done"]
+    write_json_atomic(p, d)
+    with pytest.raises(EyeskyError, match="summary.json.*missing key"):
+        read_summary(p)
+
+
+def test_run_writer_writes_an_estimate_and_keeps_its_planes(tmp_path):
+    plane = GroundPlane(CELL_8_0, np.array([0.0, 0.0, 1.0]), np.array([100.0, 5.0, 2.0]), None)
+    objs = (
+        ObjectState(
+            7,
+            "car",
+            np.array([10.0, 20.0, 0.5]),
+            np.diag([1.0, 4.0, 0.25]),
+            np.zeros(3),
+            30.0,
+            np.array([1.0, 2.0, 3.0, 4.0]),
+            0.9,
+        ),
+        ObjectState(
+            8,
+            "pedestrian",
+            np.full(3, np.nan),
+            None,
+            np.zeros(3),
+            np.nan,
+            np.array([5.0, 6.0, 7.0, 8.0]),
+            0.8,
+        ),
+    )
+    pose = np.eye(4)
+    pose[:3, 3] = [1.0, 2.0, 30.0]
+    with RunWriter(tmp_path) as w:
+        w.estimate(FrameEstimate(3, 0.1, pose, objs, (plane,)), GeoPoint(47.0, 8.0, 400.0))
+        w.estimate(FrameEstimate(4, 0.13, None, ()), None)
+        assert w.last_frame == 4 and w.ground_planes == (plane,)
+    rows = read_objects(tmp_path / "objects.csv")
+    assert [o.id for o in rows] == [7]  # no 3D, no objects.csv row; tracks.txt has both
+    assert np.allclose(rows[0].sigma, [1.0, 2.0, 0.5]) and rows[0].geodetic is not None
+    tracks = [line.split(",") for line in (tmp_path / "tracks.txt").read_text().splitlines()]
+    assert [r[1] for r in tracks] == ["7", "8"]
+    assert float(tracks[0][7]) == 10.0 and tracks[1][7] == ""
+    assert len(read_tum(tmp_path / "camera.tum")) == 1  # frame 4 has no pose
+    gm = ground_map(w.ground_planes, np.array([0.0, 1.5]), 12.0)
+    assert gm.model == "local_planes" and gm.planes[0].extent == (96.0, 0.0, 108.0, 12.0)
+    assert ground_map(w.ground_planes, np.array([0.0]), 12.0, flat=1.0).model == "flat"
