@@ -2,19 +2,18 @@
 
 :func:`build_map` turns a run folder into a :class:`MapScene` of open3d geometries:
 
-- ``ground``: one patch per plane of ``ground.json`` (a light-grey triangle mesh) and a grid
-  on it for scale (``ground_grid``).  A plane is the height field through its point
-  ``(east0, north0, up0)`` with unit normal ``n``::
+- ``ground``: one patch per plane of ``ground.json`` (FORMATS.md "ground.json", read with
+  :func:`~eyesky.io.outputs.read_ground`; a light-grey triangle mesh) and a grid on it for
+  scale (``ground_grid``).  A plane is the height field through its ``point``
+  ``(east0, north0, up0)`` with unit up-normal ``n``::
 
       up(e, n) = up0 - (n_e (e - east0) + n_n (n - north0)) / n_up
 
-  where ``(east0, north0)`` is the plane's ``"centre"`` (default the origin) and ``up0`` its
-  ``"height"`` (default the centre's third value, else 0).  A ``"region"`` (east/north
-  bounds, min/max corners, a polygon or a radius about the centre) limits the patch; without
-  one a single plane covers the objects and the camera path, and several planes each cover a
-  share of it about their centres.  Missing fields fall back to these defaults; a plane too
-  steep to be drawn as a height field (|n_up| < 0.1) is skipped with a warning.  The legacy
-  renderer has no transparency, so the ground is opaque (and drawn unlit in the PNG).
+  drawn over its ``extent`` only (a local plane: its 12 m cell), or, without one (the flat
+  model), over the objects and the camera path.  Where a region has several planes (time
+  spans), its newest is drawn.  A plane too steep to be drawn as a height field
+  (n_up < 0.1) is skipped with a warning.  The legacy renderer has no transparency, so the
+  ground is opaque (and drawn unlit in the PNG).
 - ``camera_path`` (line set through ``camera.tum``) and ``frustums`` (a few schematic
   pyramids along it: 60° wide, 4:3, the optical axis as their height).
 - ``tracks``: each object's positions from ``objects.csv`` in frame order, a polyline in the
@@ -50,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from eyesky.errors import DependencyError, EyeskyError
-from eyesky.io.outputs import read_json, read_objects, read_tum
+from eyesky.io.outputs import GroundMap, GroundPlaneRecord, read_ground, read_objects, read_tum
 from eyesky.records import Trajectory
 from eyesky.viz.colours import CAMERA_RGB, GRID_RGB, GROUND_RGB, track_colour
 
@@ -155,8 +154,8 @@ def build_map(run_dir: str | Path) -> MapScene:
 
     ``objects.csv`` and ``camera.tum`` are required; without ``ground.json`` the ground is
     the plane up = 0 (with a warning).  Raises :class:`EyeskyError` for missing or bad
-    files or a run with neither object estimates nor camera poses, and
-    :class:`DependencyError` when open3d cannot be imported.
+    files (a bad ``ground.json`` included) or a run with neither object estimates nor
+    camera poses, and :class:`DependencyError` when open3d cannot be imported.
     """
     o3d = _open3d()
     run = Path(run_dir)
@@ -166,10 +165,10 @@ def build_map(run_dir: str | Path) -> MapScene:
     traj = read_tum(run / "camera.tum")
     ground_path = run / "ground.json"
     if ground_path.is_file():
-        ground = read_json(ground_path)
+        ground = read_ground(ground_path)
     else:
         logger.warning("%s not found: drawing the ground as the plane up = 0", ground_path)
-        ground = {"model": "flat", "planes": [{"normal": [0.0, 0.0, 1.0], "height": 0.0}]}
+        ground = GroundMap.flat(0.0, 0.0, 0.0)
 
     tracks: dict[int, list[tuple[int, np.ndarray, np.ndarray]]] = {}
     for o in objects:
@@ -338,110 +337,75 @@ def _nice_step(length: float) -> float:
     return 10.0 * mag
 
 
-def _vec(x: Any, n: int) -> np.ndarray | None:
-    """``x`` as a finite float vector of length ``n``, else None."""
-    try:
-        a = np.asarray(x, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        return None
-    return a if len(a) == n and np.all(np.isfinite(a)) else None
-
-
-def _region_box(region: Any, centre: np.ndarray | None) -> np.ndarray | None:
-    """A plane's ``"region"`` as an east/north box (2, 2) [[e0, n0], [e1, n1]], if readable."""
-    if isinstance(region, dict):
-        if "east" in region and "north" in region:
-            e, n = _vec(region["east"], 2), _vec(region["north"], 2)
-            if e is not None and n is not None:
-                return np.array([[e.min(), n.min()], [e.max(), n.max()]])
-        if "min" in region and "max" in region:
-            lo, hi = _vec(region["min"], 2), _vec(region["max"], 2)
-            if lo is None or hi is None:
-                lo3, hi3 = _vec(region["min"], 3), _vec(region["max"], 3)
-                lo, hi = (lo3[:2], hi3[:2]) if lo3 is not None and hi3 is not None else (lo, hi)
-            if lo is not None and hi is not None:
-                return np.array([np.minimum(lo, hi), np.maximum(lo, hi)])
-        if "radius" in region and centre is not None:
-            r = _vec(region["radius"], 1)
-            if r is not None and r[0] > 0:
-                return np.array([centre - r[0], centre + r[0]])
-        if "polygon" in region:
-            return _region_box(region["polygon"], centre)
-    if isinstance(region, list) and len(region) >= 2:
-        try:
-            a = np.asarray(region, dtype=float)
-        except (TypeError, ValueError):
-            return None
-        if a.ndim == 2 and a.shape[1] in (2, 3) and np.all(np.isfinite(a)):
-            return np.array([a[:, :2].min(axis=0), a[:, :2].max(axis=0)])
-    return None
+def _newest_per_region(planes: tuple[GroundPlaneRecord, ...]) -> list[int]:
+    """The index of each region's newest plane (largest ``t_end``; the later one on a tie)."""
+    newest: dict[int, int] = {}
+    for k, p in enumerate(planes):
+        j = newest.get(p.region)
+        if j is None or p.t_end >= planes[j].t_end:
+            newest[p.region] = k
+    return sorted(newest.values())
 
 
 def _ground(
-    o3d: Any, ground: Any, content: np.ndarray, diag: float, where: Path
+    o3d: Any, ground: GroundMap, content: np.ndarray, diag: float, where: Path
 ) -> tuple[Any, Any, int]:
-    """Ground patches (one mesh) and their grid (one line set); (None, None, 0) if none."""
-    planes = ground.get("planes") if isinstance(ground, dict) else None
-    if not isinstance(planes, list) or not planes:
+    """Ground patches (one mesh) and their grid (one line set); (None, None, 0) if none.
+
+    Each plane is the rectangle of its ``extent`` lifted onto the plane (4 vertices, 2
+    triangles); a plane without an extent covers the objects and the camera path with a
+    margin (at least 10 m × 10 m).  One grid step serves every patch, so grid lines are
+    world lines (multiples of the step) that continue from one cell to the next.
+    """
+    planes = ground.planes
+    if not planes:
         logger.warning("%s: no planes; drawing the ground as the plane up = 0", where)
-        planes = [{"normal": [0.0, 0.0, 1.0], "height": 0.0}]
+        planes = GroundMap.flat(0.0, 0.0, 0.0).planes
     xy = content[:, :2]
     margin = max(0.1 * float(np.ptp(xy, axis=0).max()), 2.0)
     lo, hi = xy.min(axis=0) - margin, xy.max(axis=0) + margin
     centre_xy = (lo + hi) / 2.0
     half = np.maximum((hi - lo) / 2.0, 5.0)  # at least a 10 m × 10 m patch
-    share = half / math.ceil(math.sqrt(len(planes)))
+    everywhere = np.array([centre_xy - half, centre_xy + half])
+    drawn: list[tuple[int, GroundPlaneRecord, np.ndarray]] = []
+    for k in _newest_per_region(planes):
+        plane = planes[k]
+        if plane.normal[2] < 0.1:
+            logger.warning(
+                "%s: plane %d (region %d) is too steep to draw as ground; skipped",
+                where,
+                k,
+                plane.region,
+            )
+            continue
+        box = everywhere if plane.extent is None else np.reshape(plane.extent, (2, 2))
+        drawn.append((k, plane, box))
+    if not drawn:
+        return None, None, 0
+    boxes = np.array([b for _, _, b in drawn])  # (P, 2, 2)
+    span = float(np.max(boxes[:, 1].max(axis=0) - boxes[:, 0].min(axis=0)))
+    # About ten lines over the whole ground, but at least two or three across the smallest
+    # patch (a 12 m cell: 5 m), or a map of many cells shows cells without a line.
+    smallest = float(np.min(np.max(boxes[:, 1] - boxes[:, 0], axis=1)))
+    step = min(_nice_step(span), _nice_step(2.5 * smallest))
     verts: list[np.ndarray] = []
     tris: list[np.ndarray] = []
     cols: list[np.ndarray] = []
     grid_p: list[np.ndarray] = []
-    for k, plane in enumerate(planes):
-        if not isinstance(plane, dict):
-            logger.warning("%s: plane %d is not an object; skipped", where, k)
-            continue
-        n = _vec(plane.get("normal", [0.0, 0.0, 1.0]), 3)
-        if n is None or np.linalg.norm(n) == 0:
-            logger.warning("%s: plane %d has no usable normal; assuming [0, 0, 1]", where, k)
-            n = np.array([0.0, 0.0, 1.0])
-        n = n / np.linalg.norm(n)
-        if n[2] < 0:
-            n = -n
-        if n[2] < 0.1:
-            logger.warning("%s: plane %d is too steep to draw as ground; skipped", where, k)
-            continue
-        c2 = _vec(plane.get("centre"), 2)
-        c3 = _vec(plane.get("centre"), 3)
-        centre = c2 if c2 is not None else (c3[:2] if c3 is not None else None)
-        h = _vec(plane.get("height"), 1)
-        up0 = float(h[0]) if h is not None else (float(c3[2]) if c3 is not None else 0.0)
-        box = _region_box(plane.get("region"), centre)
-        if box is None:
-            if centre is None or len(planes) == 1:
-                box = np.array([centre_xy - half, centre_xy + half])
-            else:
-                box = np.array([centre - share, centre + share])
-        p0 = np.array([centre[0], centre[1]]) if centre is not None else np.zeros(2)
-
-        def up_at(e: np.ndarray, north: np.ndarray, n=n, p0=p0, up0=up0) -> np.ndarray:
-            return up0 - (n[0] * (e - p0[0]) + n[1] * (north - p0[1])) / n[2]
-
+    for j, (k, plane, box) in enumerate(drawn):
         ce = np.array([box[0, 0], box[1, 0], box[1, 0], box[0, 0]])
         cn = np.array([box[0, 1], box[0, 1], box[1, 1], box[1, 1]])
-        base = len(verts) * 4
-        verts.append(np.stack([ce, cn, up_at(ce, cn)], axis=1))
-        tris.append(np.array([[0, 1, 2], [0, 2, 3]]) + base)
+        verts.append(np.stack([ce, cn, plane.up_at(ce, cn)], axis=1))
+        tris.append(np.array([[0, 1, 2], [0, 2, 3]]) + 4 * j)
         shade = 1.0 - 0.04 * (k % 3)  # neighbouring local planes in slightly different greys
         cols.append(np.tile(np.array(GROUND_RGB) * shade, (4, 1)))
-        step = _nice_step(float(np.max(box[1] - box[0])))
-        lift = 0.002 * diag * n  # just above the surface, against z-fighting
+        lift = 0.002 * diag * plane.normal  # just above the surface, against z-fighting
         for e in np.arange(math.ceil(box[0, 0] / step) * step, box[1, 0] + 1e-9, step):
             a, b = np.array([e, e]), np.array([box[0, 1], box[1, 1]])
-            grid_p.append(np.stack([a, b, up_at(a, b)], axis=1) + lift)
+            grid_p.append(np.stack([a, b, plane.up_at(a, b)], axis=1) + lift)
         for north in np.arange(math.ceil(box[0, 1] / step) * step, box[1, 1] + 1e-9, step):
             a, b = np.array([box[0, 0], box[1, 0]]), np.array([north, north])
-            grid_p.append(np.stack([a, b, up_at(a, b)], axis=1) + lift)
-    if not verts:
-        return None, None, 0
+            grid_p.append(np.stack([a, b, plane.up_at(a, b)], axis=1) + lift)
     mesh = o3d.geometry.TriangleMesh(
         o3d.utility.Vector3dVector(np.concatenate(verts)),
         o3d.utility.Vector3iVector(np.concatenate(tris).astype(np.int32)),
@@ -449,7 +413,7 @@ def _ground(
     mesh.vertex_colors = o3d.utility.Vector3dVector(np.concatenate(cols))
     mesh.compute_vertex_normals()
     grid = o3d.geometry.LineSet(
-        o3d.utility.Vector3dVector(np.concatenate(grid_p)),
+        o3d.utility.Vector3dVector(np.concatenate(grid_p) if grid_p else np.zeros((0, 3))),
         o3d.utility.Vector2iVector(np.arange(2 * len(grid_p)).reshape(-1, 2).astype(np.int32)),
     )
     grid.paint_uniform_color(GRID_RGB)

@@ -2,7 +2,8 @@
 
 The flight: ``N_FRAMES`` 160x120 PNG frames of a smooth pattern at 10 fps.  The run: two
 tracks — id 3 with a range and σ in every frame, id 8 with neither (range "-") — a camera
-flying north at 20 m looking down at 45°, and a flat ground plane.
+flying north at 20 m looking down at 45°, and the flat ground model (up = 0) as
+the pipeline writes it.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from eyesky.io.outputs import ObjectEstimate, RunWriter
-from eyesky.records import Boxes
+from eyesky.io.outputs import GroundMap, ObjectEstimate, RunSummary, RunWriter, write_ground
+from eyesky.records import Boxes, Camera
 
 N_FRAMES = 6
 W, H = 160, 120
@@ -77,20 +78,7 @@ def write_run(out: Path, flight: Path, n_frames: int = N_FRAMES) -> Path:
     enu_R_ned = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
     q = Rotation.from_matrix(enu_R_ned @ ned_R_body @ body_R_opt).as_quat()
     with RunWriter(out) as w:
-        w.ground(
-            {
-                "model": "flat",
-                "planes": [
-                    {
-                        "t_start": 0.0,
-                        "t_end": 1.0,
-                        "normal": [0, 0, 1],
-                        "height": 0.0,
-                        "covariance": None,
-                    }
-                ],
-            }
-        )
+        write_ground(out / "ground.json", GroundMap.flat(0.0, 0.0, (n_frames - 1) / FPS))
         for k in range(1, n_frames + 1):
             t = (k - 1) / FPS
             cam = np.array([0.0, 2.0 * k, 20.0])
@@ -110,7 +98,19 @@ def write_run(out: Path, flight: Path, n_frames: int = N_FRAMES) -> Path:
                 ObjectEstimate(k, t, 8, "pedestrian", p8, np.full(3, np.nan), np.nan),
             ]
             w.frame(tracks, objects, (t, cam, q), None)
-        w.summary({"flight": str(flight.resolve()), "frames": n_frames})
+        w.summary(
+            RunSummary(
+                flight=str(flight.resolve()),
+                status="complete",
+                mode="online",
+                frames_done=n_frames,
+                frames_total=n_frames,
+                frames_written=n_frames,
+                tracks=2,
+                camera=Camera.from_hfov(W, H, 90.0),
+                config={},
+            )
+        )
     return out
 
 

@@ -17,6 +17,8 @@ import numpy as np
 import pytest
 
 from eyesky.errors import DependencyError, EyeskyError
+from eyesky.frontend.ground import cell_extent, region_of
+from eyesky.io.outputs import GroundMap, GroundPlaneRecord, write_ground
 from eyesky.viz.colours import CAMERA_RGB, GROUND_RGB, track_colour
 from eyesky.viz.map3d import (
     EGL_HINT,
@@ -122,30 +124,97 @@ def test_view_fits_every_focus_point_inside_the_picture(synth):
     assert np.isfinite(single.eye).all() and single.eye[2] > 0
 
 
-def test_local_planes_with_missing_fields(synth, caplog):
-    planes = [
-        {
-            "centre": [0.0, 10.0],
-            "normal": [0.1, 0.0, 1.0],
-            "height": 2.0,
-            "covariance": [[0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]],
-            "region": {"east": [-10, 10], "north": [0, 20]},
-        },
-        {"centre": [5.0, 30.0, 1.0], "region": [[0, 25], [10, 25], [10, 35]]},
-        {"normal": [1.0, 0.0, 0.0], "height": 0.0},  # a wall: skipped
-        {"height": -1.0, "region": "somewhere"},  # unreadable region: default extent
-        "not a plane",
-    ]
-    (synth.run / "ground.json").write_text(json.dumps({"model": "local", "planes": planes}))
+def _mesh_up_at(mesh, east: float, north: float) -> float:
+    """The mesh's up at (east, north) [m]: interpolated in the triangle that holds the point."""
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+    for a, b, c in v[f]:
+        T = np.stack([b[:2] - a[:2], c[:2] - a[:2]], axis=1)
+        if abs(np.linalg.det(T)) < 1e-12:
+            continue
+        u, w = np.linalg.solve(T, np.array([east, north]) - a[:2])
+        if u >= -1e-9 and w >= -1e-9 and u + w <= 1 + 1e-9:
+            return float(a[2] + u * (b[2] - a[2]) + w * (c[2] - a[2]))
+    raise AssertionError(f"no ground under ({east}, {north})")
+
+
+def _inside(p: np.ndarray, extent: tuple[float, float, float, float], tol=1e-9) -> np.ndarray:
+    """Which points (N, 3) lie over ``extent`` (east_min, north_min, east_max, north_max)."""
+    e0, n0, e1, n1 = extent
+    return (
+        (p[:, 0] >= e0 - tol)
+        & (p[:, 0] <= e1 + tol)
+        & (p[:, 1] >= n0 - tol)
+        & (p[:, 1] <= n1 + tol)
+    )
+
+
+def test_local_planes_are_drawn_where_they_are_over_their_own_cells_only(synth):
+    s5, s3 = math.sin(math.radians(5.0)), math.sin(math.radians(3.0))
+    far, under = region_of(8, 0), region_of(0, 2)  # east 96..108 north 0..12; 0..12, 24..36
+    planes = (
+        # The issue's example: 5° about north through (100, 0, 2.0), far from the objects.
+        GroundPlaneRecord(
+            far, 0.0, 0.5, np.array([s5, 0.0, math.cos(math.radians(5.0))]),
+            np.array([100.0, 0.0, 2.0]), np.diag([1e-4, 1e-4, 0.09]), cell_extent(far, 12.0),
+        ),
+        # 3° rising to the north, under the objects.
+        GroundPlaneRecord(
+            under, 0.0, 0.5, np.array([0.0, -s3, math.cos(math.radians(3.0))]),
+            np.array([6.0, 30.0, 0.5]), None, cell_extent(under, 12.0),
+        ),
+    )  # fmt: skip
+    write_ground(synth.run / "ground.json", GroundMap("local_planes", planes))
+    scene = build_map(synth.run)
+    assert scene.info["ground_planes"] == 2
+    mesh = scene.geometries["ground"]
+    # At its point, where the invented layout drew it at up = -6.7 m.
+    assert _mesh_up_at(mesh, 100.0, 0.0) == pytest.approx(2.0)
+    assert _mesh_up_at(mesh, 102.0, 7.0) == pytest.approx(2.0 - 2.0 * math.tan(math.radians(5)))
+    assert _mesh_up_at(mesh, 6.0, 30.0) == pytest.approx(0.5)
+    assert _mesh_up_at(mesh, 3.0, 35.0) == pytest.approx(0.5 + 5.0 * math.tan(math.radians(3)))
+    v = np.asarray(mesh.vertices)
+    grid = np.asarray(scene.geometries["ground_grid"].points)
+    lift = 0.002 * max(float(np.linalg.norm(scene.bounds[1] - scene.bounds[0])), 10.0)
+    seen, on_grid = np.zeros(len(v), bool), 0
+    for p in planes:
+        inside = _inside(v, p.extent)
+        seen |= inside
+        # Each patch is its cell's four corners, on the plane: it spans the cell, no more.
+        assert inside.sum() == 4
+        assert np.allclose((v[inside] - p.point) @ p.normal, 0.0, atol=1e-9)
+        assert np.allclose(v[inside, :2].min(axis=0), p.extent[:2])
+        assert np.allclose(v[inside, :2].max(axis=0), p.extent[2:])
+        # Its grid lines: on it (lifted a little along the normal), within its cell.
+        g = _inside(grid, p.extent, tol=lift)
+        on_grid += g.sum()
+        assert g.sum() >= 4 and np.allclose((grid[g] - p.point) @ p.normal, lift, atol=1e-6)
+    assert seen.all() and on_grid == len(grid), "ground drawn outside the planes' cells"
+
+
+def test_a_steep_plane_is_skipped_and_a_region_draws_its_newest_plane(synth, caplog):
+    cell, next_cell = region_of(0, 2), region_of(1, 2)
+    old = GroundPlaneRecord(cell, 0.0, 0.2, [0, 0, 1], [0, 0, 5.0], extent=cell_extent(cell, 12))
+    wall = GroundPlaneRecord(
+        next_cell, 0.0, 0.5, [1.0, 0, 0.05], [12, 24, 0.0], extent=cell_extent(next_cell, 12)
+    )
+    new = GroundPlaneRecord(cell, 0.2, 0.5, [0, 0, 1], [0, 0, 1.0], extent=cell_extent(cell, 12))
+    write_ground(synth.run / "ground.json", GroundMap("local_planes", (old, wall, new)))
     with caplog.at_level(logging.WARNING):
         scene = build_map(synth.run)
-    assert "plane 2 is too steep" in caplog.text and "plane 4 is not an object" in caplog.text
-    assert scene.info["ground_planes"] == 3
-    v = np.asarray(scene.geometries["ground"].vertices).reshape(3, 4, 3)
-    n = np.array([0.1, 0.0, 1.0])
-    assert np.allclose((v[0] - [0.0, 10.0, 2.0]) @ n, 0.0)  # the first plane's equation
-    assert np.allclose(v[0][:, :2].min(axis=0), [-10, 0]) and np.allclose(v[1][:, 2], 1.0)
-    assert np.allclose(v[1][:, :2].min(axis=0), [0, 25]) and np.allclose(v[2][:, 2], -1.0)
+    assert f"plane 1 (region {next_cell}) is too steep" in caplog.text
+    assert scene.info["ground_planes"] == 1
+    assert np.allclose(np.asarray(scene.geometries["ground"].vertices)[:, 2], 1.0)
+
+
+def test_flat_ground_at_its_height_and_a_bad_ground_file_is_an_error(synth):
+    write_ground(synth.run / "ground.json", GroundMap.flat(1.5, 0.0, 0.5))
+    v = np.asarray(build_map(synth.run).geometries["ground"].vertices)
+    assert np.allclose(v[:, 2], 1.5) and v[:, 0].min() < -4 and v[:, 1].max() > 31
+    # The layout the map used to read, which nothing writes.
+    bad = {"model": "local", "planes": [{"centre": [0.0, 10.0], "height": 2.0}]}
+    (synth.run / "ground.json").write_text(json.dumps(bad))
+    with pytest.raises(EyeskyError, match=r"ground.json: not a ground map: model must be one of"):
+        build_map(synth.run)
 
 
 def test_missing_ground_is_flat_and_missing_objects_an_error(synth, caplog):
