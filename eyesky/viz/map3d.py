@@ -347,15 +347,47 @@ def _newest_per_region(planes: tuple[GroundPlaneRecord, ...]) -> list[int]:
     return sorted(newest.values())
 
 
+def _uncovered(box: np.ndarray, extents: list[np.ndarray]) -> list[np.ndarray]:
+    """Rectangles (2, 2) that tile ``box`` (2, 2) [[e0, n0], [e1, n1]] outside every extent.
+
+    The extents' edges cut the box into a rectilinear grid; a grid cell is kept when its
+    centre lies in no extent, and the kept cells of one east column are merged along north.
+    """
+    if not extents:
+        return [box]
+    ext = np.array(extents)  # (P, 2, 2)
+    es = np.unique(np.clip(np.r_[box[:, 0], ext[:, :, 0].ravel()], box[0, 0], box[1, 0]))
+    ns = np.unique(np.clip(np.r_[box[:, 1], ext[:, :, 1].ravel()], box[0, 1], box[1, 1]))
+    ce, cn = (es[:-1] + es[1:]) / 2.0, (ns[:-1] + ns[1:]) / 2.0
+    covered = np.zeros((len(ce), len(cn)), bool)
+    for (e0, n0), (e1, n1) in ext:
+        covered |= ((ce >= e0) & (ce <= e1))[:, None] & ((cn >= n0) & (cn <= n1))[None, :]
+    out = []
+    for i in range(len(ce)):
+        j = 0
+        while j < len(cn):
+            if covered[i, j]:
+                j += 1
+                continue
+            j1 = j
+            while j1 + 1 < len(cn) and not covered[i, j1 + 1]:
+                j1 += 1
+            out.append(np.array([[es[i], ns[j]], [es[i + 1], ns[j1 + 1]]]))
+            j = j1 + 1
+    return out
+
+
 def _ground(
     o3d: Any, ground: GroundMap, content: np.ndarray, diag: float, where: Path
 ) -> tuple[Any, Any, int]:
     """Ground patches (one mesh) and their grid (one line set); (None, None, 0) if none.
 
     Each plane is the rectangle of its ``extent`` lifted onto the plane (4 vertices, 2
-    triangles); a plane without an extent covers the objects and the camera path with a
-    margin (at least 10 m × 10 m).  One grid step serves every patch, so grid lines are
-    world lines (multiples of the step) that continue from one cell to the next.
+    triangles).  A plane without an extent holds everywhere else: over the objects and the
+    camera path with a margin (at least 10 m × 10 m), less the extents of the other planes
+    (the take-off ground among local planes would otherwise cut through every sloped cell).
+    One grid step serves every patch, so grid lines are world lines (multiples of the step)
+    that continue from one cell to the next.
     """
     planes = ground.planes
     if not planes:
@@ -367,8 +399,12 @@ def _ground(
     centre_xy = (lo + hi) / 2.0
     half = np.maximum((hi - lo) / 2.0, 5.0)  # at least a 10 m × 10 m patch
     everywhere = np.array([centre_xy - half, centre_xy + half])
+    newest = _newest_per_region(planes)
+    # A steep plane that is skipped still leaves its hole: the ground there is not the
+    # fallback's.
+    extents = [np.reshape(planes[k].extent, (2, 2)) for k in newest if planes[k].extent is not None]
     drawn: list[tuple[int, GroundPlaneRecord, np.ndarray]] = []
-    for k in _newest_per_region(planes):
+    for k in newest:
         plane = planes[k]
         if plane.normal[2] < 0.1:
             logger.warning(
@@ -378,16 +414,23 @@ def _ground(
                 plane.region,
             )
             continue
-        box = everywhere if plane.extent is None else np.reshape(plane.extent, (2, 2))
-        drawn.append((k, plane, box))
+        if plane.extent is not None:
+            box = np.reshape(plane.extent, (2, 2))
+            if np.all(box[1] > box[0]):  # an empty extent has nothing to draw
+                drawn.append((k, plane, box))
+        else:
+            drawn += [(k, plane, box) for box in _uncovered(everywhere, extents)]
     if not drawn:
         return None, None, 0
-    boxes = np.array([b for _, _, b in drawn])  # (P, 2, 2)
+    # The step from whole planes' areas (the fallback's pieces can be slivers).
+    boxes = np.array([everywhere if p.extent is None else b for _, p, b in drawn])  # (P, 2, 2)
     span = float(np.max(boxes[:, 1].max(axis=0) - boxes[:, 0].min(axis=0)))
-    # About ten lines over the whole ground, but at least two or three across the smallest
-    # patch (a 12 m cell: 5 m), or a map of many cells shows cells without a line.
+    # About ten lines over the whole ground, but two or three across the smallest patch (a
+    # 12 m cell: 5 m), or a map of many cells shows cells without a line; at most ~100 lines
+    # over the whole ground, or a map kilometres wide turns grey.
     smallest = float(np.min(np.max(boxes[:, 1] - boxes[:, 0], axis=1)))
-    step = min(_nice_step(span), _nice_step(2.5 * smallest))
+    whole = _nice_step(span)
+    step = max(min(whole, _nice_step(2.5 * smallest)), whole / 10.0)
     verts: list[np.ndarray] = []
     tris: list[np.ndarray] = []
     cols: list[np.ndarray] = []
@@ -417,7 +460,7 @@ def _ground(
         o3d.utility.Vector2iVector(np.arange(2 * len(grid_p)).reshape(-1, 2).astype(np.int32)),
     )
     grid.paint_uniform_color(GRID_RGB)
-    return mesh, grid, len(verts)
+    return mesh, grid, len({k for k, _, _ in drawn})
 
 
 def _view_direction(traj: Trajectory, bounds: np.ndarray) -> np.ndarray:

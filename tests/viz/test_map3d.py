@@ -191,6 +191,41 @@ def test_local_planes_are_drawn_where_they_are_over_their_own_cells_only(synth):
     assert seen.all() and on_grid == len(grid), "ground drawn outside the planes' cells"
 
 
+def test_the_take_off_ground_fills_in_around_the_cells_without_cutting_through_them(synth):
+    # As the run writes local planes: the take-off ground (region 0) with no extent, and a
+    # 3° cell that overlaps the map's edge (east 0..12, north 24..36).
+    cell = region_of(0, 2)
+    s3 = math.sin(math.radians(3.0))
+    sloped = GroundPlaneRecord(
+        cell, 0.0, 0.5, np.array([0.0, -s3, math.cos(math.radians(3.0))]),
+        np.array([6.0, 30.0, -1.0]), None, cell_extent(cell, 12.0),
+    )  # fmt: skip
+    take_off = GroundPlaneRecord(0, 0.0, 0.5, np.array([0.0, 0.0, 1.0]), np.array([0, 0, 0.2]))
+    write_ground(synth.run / "ground.json", GroundMap("local_planes", (take_off, sloped)))
+    scene = build_map(synth.run)
+    assert scene.info["ground_planes"] == 2
+    mesh = scene.geometries["ground"]
+    assert _mesh_up_at(mesh, 6.0, 30.0) == pytest.approx(-1.0)  # the cell, not the level 0.2
+    assert _mesh_up_at(mesh, -3.0, 30.0) == pytest.approx(0.2)  # beside it
+    assert _mesh_up_at(mesh, 4.0, 10.0) == pytest.approx(0.2)
+    tri = np.asarray(mesh.vertices)[np.asarray(mesh.triangles)]  # (T, 3, 3)
+    centroid = tri.mean(axis=1)
+    d = tri[:, 1, :2] - tri[:, 0, :2], tri[:, 2, :2] - tri[:, 0, :2]
+    area = np.abs(d[0][:, 0] * d[1][:, 1] - d[0][:, 1] * d[1][:, 0]) / 2.0
+    in_cell = _inside(centroid, sloped.extent)
+    # Every triangle lies on the plane whose area holds it, and none over the other's.
+    assert np.allclose((tri[in_cell] - sloped.point) @ sloped.normal, 0.0, atol=1e-9)
+    assert np.allclose(tri[~in_cell][:, :, 2], 0.2)
+    assert _inside(tri[in_cell].reshape(-1, 3), sloped.extent).all()
+    # The take-off ground covers the rest of the map's area, once.
+    rest = tri[~in_cell].reshape(-1, 3)[:, :2]
+    lo, hi = rest.min(axis=0), rest.max(axis=0)
+    box_area = float(np.prod(hi - lo))
+    overlap = np.prod(np.clip(np.minimum(hi, [12, 36]) - np.maximum(lo, [0, 24]), 0, None))
+    assert area[in_cell].sum() == pytest.approx(144.0)
+    assert area[~in_cell].sum() == pytest.approx(box_area - overlap)
+
+
 def test_a_steep_plane_is_skipped_and_a_region_draws_its_newest_plane(synth, caplog):
     cell, next_cell = region_of(0, 2), region_of(1, 2)
     old = GroundPlaneRecord(cell, 0.0, 0.2, [0, 0, 1], [0, 0, 5.0], extent=cell_extent(cell, 12))
