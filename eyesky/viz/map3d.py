@@ -402,7 +402,11 @@ def _ground(
     newest = _newest_per_region(planes)
     # A steep plane that is skipped still leaves its hole: the ground there is not the
     # fallback's.
-    extents = [np.reshape(planes[k].extent, (2, 2)) for k in newest if planes[k].extent is not None]
+    extents: list[np.ndarray] = []
+    for k in newest:
+        extent = planes[k].extent
+        if extent is not None:
+            extents.append(np.reshape(np.asarray(extent), (2, 2)))
     drawn: list[tuple[int, GroundPlaneRecord, np.ndarray]] = []
     for k in newest:
         plane = planes[k]
