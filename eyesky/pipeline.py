@@ -62,29 +62,16 @@ def run_flight(
 ) -> RunResult:
     """Run the pipeline over a flight folder and write the run folder (FORMATS.md).
 
-    ``offline``: no sliding window — every frame's measurements are gathered (and written to
-    ``measurements.jsonl`` as they come) and the whole flight is solved at once (batch LM)
-    when the video ends; the best accuracy, when latency does not matter.  With the flat
-    localiser there is nothing to solve and ``offline`` changes nothing.
+    ``offline``: the whole flight solved at once (batch LM) when the video ends instead of the
+    sliding window (measurements are written as they come); nothing changes with ``flat``.
     """
     config = config or PipelineConfig()
     started = time.perf_counter()
     flight = load_flight(flight_dir)
     frames = open_frames(flight.root / flight.manifest.video, fps=flight.manifest.fps)
-    telemetry = frame_telemetry(flight, len(frames), frames.fps)
     dets_by_frame = flight.detections.by_frame()
     with RunWriter(out_dir) as writer:
-        run = RunState(
-            flight,
-            config,
-            telemetry,
-            Frontend(flight.camera, config.frontend, telemetry),
-            Tracker(config, flight.detections, offline, frames.fps),
-            make_localizer(flight.camera, config, offline),
-            writer,
-            started,
-        )
-        run.write_progress()
+        run = RunState.start(flight, config, len(frames), frames.fps, offline, writer, started)
         try:
             for k in range(1, len(frames) + 1):
                 with run.timed("read_frames"):
@@ -142,6 +129,32 @@ class RunState:
     track_ids: set[int] = field(default_factory=set)
     timings_s: dict[str, float] = field(default_factory=lambda: dict.fromkeys(STAGES, 0.0))
     load_s: float = 0.0
+
+    @classmethod
+    def start(
+        cls,
+        flight: Flight,
+        config: PipelineConfig,
+        n_frames: int,
+        fps: float,
+        offline: bool,
+        writer: RunWriter,
+        started: float,
+    ) -> RunState:
+        """The stages for ``flight``; the run folder's ground.json and summary.json written."""
+        telemetry = frame_telemetry(flight, n_frames, fps)
+        run = cls(
+            flight,
+            config,
+            telemetry,
+            Frontend(flight.camera, config.frontend, telemetry),
+            Tracker(config, flight.detections, offline, fps),
+            make_localizer(flight.camera, config, offline),
+            writer,
+            started,
+        )
+        run.write_progress()
+        return run
 
     def __post_init__(self) -> None:
         self.load_s = time.perf_counter() - self.started
@@ -203,10 +216,10 @@ class RunState:
 
     def write_progress(self) -> None:
         planes, times = self.writer.ground_planes, self.telemetry.times
-        flat = (
-            self.config.localizer.ground_height if self.config.localizer.method == "flat" else None
+        loc, cell_m = self.config.localizer, GroundConfig().cell_m
+        self.writer.ground(
+            ground_map(planes, times, cell_m, loc.ground_height, flat=loc.method == "flat")
         )
-        self.writer.ground(ground_map(planes, times, GroundConfig().cell_m, flat))
         self.writer.summary(self.summary())
 
     def summary(self) -> RunSummary:

@@ -50,8 +50,8 @@ def reoptimize(
         for m, fe in zip(frames, finals, strict=True):
             writer.measurement(m)
             writer.estimate(fe, home)
-        flat = config.localizer.ground_height if config.localizer.method == "flat" else None
-        writer.ground(ground_map(writer.ground_planes, times, GroundConfig().cell_m, flat))
+        loc, cell_m = config.localizer, GroundConfig().cell_m
+        writer.ground(ground_map(writer.ground_planes, times, cell_m, loc.ground_height))
         total = time.perf_counter() - tic
         minutes = (times[-1] - times[0]) / 60.0 if len(times) > 1 else 0.0
         writer.summary(

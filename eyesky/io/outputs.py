@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import logging
 import math
 import os
 from collections.abc import Iterator
@@ -35,6 +36,8 @@ from eyesky.records import (
     category_name,
 )
 from eyesky.regions import cell_extent
+
+logger = logging.getLogger(__name__)
 
 OBJECTS_HEADER = (
     "frame,time,id,class,east,north,up,sigma_east,sigma_north,sigma_up,range_m,lat,lon,alt"
@@ -420,30 +423,37 @@ class GroundMap:
 
 
 def ground_map(
-    planes: tuple[GroundPlane, ...], times: np.ndarray, cell_m: float, flat: float | None = None
+    planes: tuple[GroundPlane, ...],
+    times: np.ndarray,
+    cell_m: float,
+    ground_height: float = 0.0,
+    flat: bool = False,
 ) -> GroundMap:
     """``ground.json`` over the video times ``times`` [s]: the estimator's latest planes, each
-    over its region's cell of side ``cell_m`` [m] (the take-off ground, region 0, everywhere),
-    or the flat ground at up ``flat`` (default 0) [m] when ``flat`` is given or there are no
-    planes."""
+    over its region's cell of side ``cell_m`` [m] (the take-off ground, region 0, everywhere);
+    the flat ground at up ``ground_height`` [m] when ``flat`` or there are no planes.  A plane
+    with a non-finite value is left out (logged), a non-finite covariance written as unknown."""
     t0, t1 = (float(times[0]), float(times[-1])) if len(times) else (0.0, 0.0)
-    if flat is not None or not planes:
-        return GroundMap.flat(flat or 0.0, t0, t1)
-    return GroundMap(
-        "local_planes",
-        tuple(
+    records = []
+    for p in () if flat else planes:
+        if not (np.all(np.isfinite(p.world_n)) and np.all(np.isfinite(p.world_point))):
+            logger.warning("ground region %d: non-finite plane, not written", p.region)
+            continue
+        cov = p.covariance
+        records.append(
             GroundPlaneRecord(
                 p.region,
                 t0,
                 t1,
                 p.world_n,
                 p.world_point,
-                p.covariance,
+                cov if cov is not None and np.all(np.isfinite(cov)) else None,
                 None if p.region == 0 else cell_extent(p.region, cell_m),
             )
-            for p in planes
-        ),
-    )
+        )
+    if not records:
+        return GroundMap.flat(ground_height, t0, t1)
+    return GroundMap("local_planes", tuple(records))
 
 
 def write_ground(path: str | Path, ground: GroundMap) -> None:

@@ -327,4 +327,13 @@ def test_run_writer_writes_an_estimate_and_keeps_its_planes(tmp_path):
     assert len(read_tum(tmp_path / "camera.tum")) == 1  # frame 4 has no pose
     gm = ground_map(w.ground_planes, np.array([0.0, 1.5]), 12.0)
     assert gm.model == "local_planes" and gm.planes[0].extent == (96.0, 0.0, 108.0, 12.0)
-    assert ground_map(w.ground_planes, np.array([0.0]), 12.0, flat=1.0).model == "flat"
+    flat = ground_map(w.ground_planes, np.array([0.0]), 12.0, 1.5, flat=True)
+    assert flat.model == "flat" and flat.planes[0].height == 1.5
+    nan_cov = GroundPlane(CELL_8_0, plane.world_n, plane.world_point, np.full((3, 3), np.nan))
+    bad = GroundPlane(CELL_8_0 + 1, np.full(3, np.nan), plane.world_point, None)
+    gm = ground_map((nan_cov, bad), np.array([0.0]), 12.0)  # never fails mid-run
+    assert len(gm.planes) == 1 and gm.planes[0].covariance is None
+    assert (
+        ground_map((bad,), np.array([0.0]), 12.0, 0.7).to_json()
+        == GroundMap.flat(0.7, 0, 0).to_json()
+    )
