@@ -21,27 +21,78 @@ def small_flight(tmp_path_factory):
     return root / "grass"
 
 
-def test_run_and_score_a_simulated_flight(small_flight, tmp_path):
+@pytest.fixture(scope="module")
+def sloped_flight(tmp_path_factory):
+    """150 frames of the grass scene (rolling ground): long enough for the ground stage to
+    observe planes and for the joint estimator's ground to matter."""
+    root = tmp_path_factory.mktemp("sloped")
+    simulate_flight(root / "grass", scene="grass", seed=3, frames=150, width=480, height=270)
+    return root / "grass"
+
+
+def test_run_and_score_a_simulated_flight(sloped_flight, tmp_path):
+    """The default run (VO, ground planes, TNT, joint estimator) against the truth, and against
+    the paper's flat-ground back-projection on the same flight and tracks.
+
+    Measured (grass seed 3, 150 frames, 480x270): joint 2.28 m absolute / 1.14 m relative to
+    the camera, flat 2.48 / 1.48, joint without ground observations 2.96 / 2.45; coverage 0.976,
+    MOTA 0.782, IDF1 0.894, camera RMSE 1.37 m; 54 plane observations, VO on 128 of 150
+    frames.  The bounds sit at about 1.5x those figures, and the comparison with flat fails if
+    the localiser is flat (ratio 1.0) or the ground observations are off (relative 2.45 m).
+    """
     out = tmp_path / "run"
     progress = []
-    result = run_flight(small_flight, out, progress=lambda d, n, info: progress.append((d, n)))
-    assert result.complete and result.frames_done == 45 and progress[-1] == (45, 45)
+    result = run_flight(sloped_flight, out, progress=lambda d, n, info: progress.append((d, n)))
+    assert result.complete and result.frames_done == 150 and progress[-1] == (150, 150)
     summary = read_json(out / "summary.json")
-    assert summary["status"] == "complete" and summary["frames_done"] == 45
+    assert summary["status"] == "complete" and summary["frames_done"] == 150
+    assert summary["components"]["localizer"] == "joint" and summary["mode"] == "online"
     assert summary["fps"]["end_to_end"] > 0 and "tracking" in summary["timings_s"]
-    assert len(read_tum(out / "camera.tum")) == 45
-    assert len(list(read_measurements(out / "measurements.jsonl"))) == 45
+    assert summary["estimator"]["recoveries"] == 0
+    assert len(read_tum(out / "camera.tum")) == 150
+    measurements = list(read_measurements(out / "measurements.jsonl"))
+    assert len(measurements) == 150
+    # The frontend ran: VO on most frames, planes observed under the objects.
+    assert sum(m["vo"] is not None for m in measurements) >= 100
+    assert sum(len(m["ground"]) for m in measurements) >= 20
+    assert any(t[9] != 0 for m in measurements for t in m["tracks"])  # objects off region 0
     objs = read_objects(out / "objects.csv")
     assert objs and all(o.geodetic is not None for o in objs)  # the sim logs GPS
+    assert np.mean([np.isfinite(o.sigma).all() for o in objs]) > 0.8
+    ground = read_json(out / "ground.json")
+    assert ground["model"] == "local_planes" and len(ground["planes"]) >= 2
 
-    report = evaluate_run(out, small_flight)
-    # The flat-ground baseline on a sloped, noisy flight: metres, not centimetres, but bounded.
-    assert report.localization.coverage[0] > 0.5
-    assert 0.05 < report.localization.absolute.overall.mean < 6.0
-    assert report.mot.mota > 0.3 and report.mot.idf1 > 0.4
-    assert report.trajectory["none"].rmse < 5.0  # GPS + baro camera positions
+    report = evaluate_run(out, sloped_flight)
+    loc = report.localization
+    assert loc.coverage[0] > 0.9
+    assert loc.absolute.overall.mean < 3.4 and loc.relative.overall.mean < 1.7
+    assert report.mot.mota > 0.7 and report.mot.idf1 > 0.8
+    assert report.trajectory["none"].rmse < 2.1  # the joint camera: GPS + baro + VO
     text = report.to_markdown()
     assert "overall" in text and "HOTA" in text
+
+    flat_cfg = tmp_path / "flat.yaml"
+    flat_cfg.write_text("localizer:\n  method: flat\n")
+    assert (
+        main(
+            [
+                "-q",
+                "run",
+                str(sloped_flight),
+                "--out",
+                str(tmp_path / "flat"),
+                "--config",
+                str(flat_cfg),
+            ]
+        )
+        == 0
+    )
+    flat = evaluate_run(tmp_path / "flat", sloped_flight).localization
+    assert read_json(tmp_path / "flat" / "ground.json")["model"] == "flat"
+    assert flat.coverage[0] == pytest.approx(loc.coverage[0], abs=0.02)  # the same tracks
+    # Joint with the ground beats flat back-projection, camera-relative (measured 0.77).
+    assert loc.relative.overall.mean < 0.87 * flat.relative.overall.mean
+    assert loc.absolute.overall.mean < flat.absolute.overall.mean
 
 
 def test_cli_run_eval_and_a_corrupt_frame_keeps_what_was_done(small_flight, tmp_path, capsys):
@@ -87,9 +138,10 @@ def test_reoptimize_a_recorded_run_without_its_video(small_flight, tmp_path, cap
     objs = read_objects(tmp_path / "re" / "objects.csv")
     assert objs and all(np.isfinite(o.sigma).all() for o in objs)  # batch marginals
     report = evaluate_run(tmp_path / "re", small_flight)
-    assert report.localization.coverage[0] > 0.5
-    assert report.localization.absolute.overall.mean < 6.0
-    assert report.trajectory["none"].rmse < 5.0
+    # Measured: 1.56 m absolute, camera RMSE 1.05 m, coverage 0.99 (bounds ~1.5x).
+    assert report.localization.coverage[0] > 0.9
+    assert report.localization.absolute.overall.mean < 2.4
+    assert report.trajectory["none"].rmse < 1.6
     # The same folder in and out is refused; a run without measurements is a clear error.
     assert main(["-q", "reoptimize", str(tmp_path / "re"), "--out", str(tmp_path / "re")]) == 1
     (tmp_path / "re" / "measurements.jsonl").write_text("")
@@ -115,8 +167,8 @@ def test_joint_online_and_offline_runs(small_flight, tmp_path, capsys):
         # object's first keyframes may have none yet.
         assert objs and with_sigma >= (1.0 if mode == "offline" else 0.8)
         reports[mode] = evaluate_run(out, small_flight)
-        assert reports[mode].localization.coverage[0] > 0.5
+        assert reports[mode].localization.coverage[0] > 0.9
     on, off = (reports[m].localization.absolute.overall.mean for m in ("online", "offline"))
-    assert on < 6.0 and off < 6.0
+    assert on < 2.4 and off < 2.4  # measured 1.61 and 1.56 m
     assert off <= on * 1.1  # batch over the whole flight is not worse than the window
     assert "offline (batch LM)" in (tmp_path / "offline" / "summary.json").read_text()
