@@ -1,4 +1,8 @@
-"""A small synthetic world for backend tests: exact or noisy measurements with known truth."""
+"""A small synthetic world for backend tests: exact or noisy measurements with known truth.
+
+Every noise is drawn from the ``rng`` passed in (seeded by the tests' fixture or by hand), so a
+world is reproducible; zero noise (the default) gives exact measurements.
+"""
 
 from __future__ import annotations
 
@@ -22,15 +26,32 @@ def world(
     gps_noise: float = 0.0,
     baro_noise: float = 0.0,
     slope_deg: float = 0.0,
+    gps_tau_s: float = 20.0,
+    plane_noise_deg: float = 0.0,
+    plane_height_noise: float = 0.0,
+    accel_psd: float = 0.0,
 ):
-    """Returns (measurements, truth) where truth[frame] = (world_T_cam, {id: world_p})."""
+    """Returns (measurements, truth) where truth[frame] = (world_T_cam, {id: world_p}).
+
+    Noise (1-σ, all drawn from ``rng``): ``px_noise`` [px] on each footpoint (the box moves
+    with it); ``tilt_noise_deg`` [deg] on the attitude, a rotation vector about the world
+    axes, white; ``gps_noise`` [m] per axis, Gauss-Markov with time constant ``gps_tau_s`` [s]
+    (0: white); ``baro_noise`` [m], white; on sloped worlds, ``plane_noise_deg`` [deg] on each
+    plane observation's normal (per tangent axis) and ``plane_height_noise`` [m] on its height.
+    Objects move at constant velocity, or with ``accel_psd`` > 0 [m²/s³] under white
+    acceleration of that power spectral density (east and north; the motion factor's model).
+    """
     meas, truth = [], {}
     starts = rng.uniform([-12, 25], [12, 40], (objects, 2))
     vels = rng.normal(0, 1.0, (objects, 2))
+    xys = starts.copy()
+    dt = 1.0 / fps
+    # White acceleration over one frame: the exact discrete (position, velocity) covariance.
+    q_step = accel_psd * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
     s = math.tan(math.radians(slope_deg))
     # GPS error as receivers have it: slowly varying (Gauss-Markov, tau = 20 s), not white.
     gps_err = np.zeros(3)
-    a = math.exp(-1.0 / (fps * 20.0))
+    a = math.exp(-1.0 / (fps * gps_tau_s)) if gps_tau_s > 0 else 0.0
     for k in range(1, frames + 1):
         t = (k - 1) / fps
         yaw = 0.1 * t
@@ -40,8 +61,12 @@ def world(
         T[:3, :3], T[:3, 3] = R, c
         pts = {}
         tracks = []
+        if accel_psd and k > 1:
+            w = rng.multivariate_normal(np.zeros(2), q_step, size=(objects, 2))  # (obj, axis, pv)
+            xys = xys + vels * dt + w[:, :, 0]
+            vels = vels + w[:, :, 1]
         for j in range(objects):
-            xy = starts[j] + vels[j] * t
+            xy = xys[j] if accel_psd else starts[j] + vels[j] * t
             p = np.array([xy[0], xy[1], s * xy[1]])  # a slope rising to the north
             cam_p = R.T @ (p - c)
             uv = CAMERA.project(cam_p[None])[0]
@@ -70,6 +95,15 @@ def world(
         if slope_deg:
             cam_n = R.T @ n_w
             height = float(n_w @ c)  # plane through the origin
+            if plane_noise_deg:
+                t1 = np.cross(cam_n, [1.0, 0.0, 0.0])
+                t1 /= np.linalg.norm(t1)
+                t2 = np.cross(cam_n, t1)
+                tilt = rng.normal(0, math.radians(plane_noise_deg), 2)
+                cam_n = cam_n + tilt[0] * t1 + tilt[1] * t2
+                cam_n /= np.linalg.norm(cam_n)
+            if plane_height_noise:
+                height += float(rng.normal(0, plane_height_noise))
             ground = (GroundObservation(1, cam_n, height),)
         meas.append(
             FrameMeasurements(

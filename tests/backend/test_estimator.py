@@ -64,6 +64,23 @@ def test_sloped_ground_is_estimated_from_plane_observations(rng):
     assert np.degrees(np.arccos(np.clip(n @ want, -1, 1))) < 0.2
 
 
+def test_sloped_ground_under_noise(rng):
+    """As above with noisy footpoints (2 px) and plane observations (normal 1°, height 0.1 m,
+    about the factor's σ): measured over 6 seeds, normal error 0.08-0.38°, object error mean
+    0.11-0.25 m, max 0.52 m (exact measurements: < 0.2° and < 0.05 m)."""
+    meas, truth = world(
+        rng, frames=45, slope_deg=8.0, px_noise=2.0, plane_noise_deg=1.0, plane_height_noise=0.1
+    )
+    _, out = _online(meas, WEAK)
+    obj, _ = _errors(out, truth)
+    assert 0.02 < obj.mean() < 0.5 and obj.max() < 1.0  # the noise shows, bounded
+    plane = out[-1].ground[0]
+    want = np.array([0.0, -np.tan(np.radians(8.0)), 1.0])
+    want /= np.linalg.norm(want)
+    assert np.degrees(np.arccos(np.clip(plane.world_n @ want, -1, 1))) < 0.8
+    assert abs(plane.world_n @ plane.world_point) < 0.15  # the true plane passes the origin
+
+
 def test_solver_failure_recovers_and_the_run_goes_on(rng):
     meas, truth = world(rng, frames=40)
     est = Estimator(CAMERA, WEAK)
