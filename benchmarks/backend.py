@@ -3,16 +3,19 @@
     .venv/bin/python -m benchmarks.backend [--scenes campus grass basketball] [--seeds 0 1]
                                            [--frames 300] [--work DIR]
 
-Per scene and seed: simulate; run the flat-ground pipeline (``Det+Flat_Ground_Asmp``, which also
-records the measurements); add the oracle frontend's VO and ground-plane observations
-(:mod:`eyesky.sim.oracle`, known noise); then, on the same tracks:
+Per scene and seed: simulate; run the flat-ground pipeline on the TNT tracks (``Det+Trk+Flat``,
+which also records the measurements; not the paper's ``Det+Flat_Ground_Asmp``, which is on raw
+detections: that row is in ``eyesky bench localization``); add the oracle frontend's VO and
+ground-plane observations (:mod:`eyesky.sim.oracle`, known noise); then, on the same tracks:
 
 - ``Det+Trk+Our_Ground_Est``: each footpoint back-projected, frame by frame, through the
   (noisy) observed plane of the ground cell it stands in, with the telemetry camera pose;
 - ``Joint online``: :class:`eyesky.backend.estimator.Estimator` (iSAM2 fixed-lag);
 - ``Joint offline``: :func:`eyesky.backend.estimator.batch_estimate` (LM, whole flight).
 
-Prints the Table-2 errors per range bin, the ratio of the joint estimates to
+Prints the Table-2 errors per range bin, each with its coverage (the share of the bin's
+ground-truth object-frames that got a finite estimate: an error is only comparable between
+rows at similar coverage), the ratio of the joint estimates to
 ``Det+Trk+Our_Ground_Est`` (target ≤ 0.6 in every bin), and the online update time per frame
 (median, p99; target 10 / 50 ms) against one batch solve of the same flight.
 """
@@ -122,10 +125,11 @@ def crb_ratios(
 
 
 def _cells(r: LocalizationResult, relative: bool = False) -> list[str]:
+    """Per bin: ``mean (std) [coverage %]``."""
     e = r.relative if relative else r.absolute
     return [
-        "–" if not b.count else f"{b.mean:.2f} ({b.std:.2f})"
-        for b in (e.overall, e.near, e.mid, e.far)
+        "–" if not b.count else f"{b.mean:.2f} ({b.std:.2f}) [{100.0 * c:.0f} %]"
+        for b, c in zip((e.overall, e.near, e.mid, e.far), r.coverage, strict=True)
     ]
 
 
@@ -135,7 +139,7 @@ def run_one(
     flight, run = work / f"{scene}-{seed}" / "flight", work / f"{scene}-{seed}" / "run"
     if not (flight / "flight.yaml").exists():
         simulate_flight(flight, scene=scene, seed=seed, frames=frames)
-    # The paper's first row, and the tracks and telemetry the oracle frontend adds to: the
+    # Det+Trk+Flat (TNT tracks, flat ground), and the tracks and telemetry the oracle adds to: the
     # flat-ground localiser, no image frontend (the oracle replaces VO and ground).
     base = PipelineConfig()
     run_flight(
@@ -161,7 +165,7 @@ def run_one(
         return evaluate_localization(gt, pred, gt_cam, cam, fps)
 
     rows: dict[str, LocalizationResult] = {
-        "Det+Flat_Ground_Asmp": score(read_tracks(run / "tracks.txt"), read_tum(run / "camera.tum"))
+        "Det+Trk+Flat": score(read_tracks(run / "tracks.txt"), read_tum(run / "camera.tum"))
     }
     per_frame = per_frame_localize(fl.camera, meas)
     rows["Det+Trk+Our_Ground_Est"] = score(
@@ -209,7 +213,7 @@ def main(argv: list[str] | None = None) -> None:
         for seed in args.seeds:
             r = run_one(scene, seed, args.frames, work, cfg)
             rows: dict[str, LocalizationResult] = r["rows"]  # type: ignore[assignment]
-            print(f"## {scene}, seed {seed}: 3D error [m], mean (std), by true range\n")
+            print(f"## {scene}, seed {seed}: 3D error [m], mean (std) [coverage], by true range\n")
             print("| method | overall | ≤10 m | 10–25 m | >25 m |\n|---|---|---|---|---|")
             for name, res in rows.items():
                 print(f"| {name} | " + " | ".join(_cells(res)) + " |")
