@@ -45,8 +45,9 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from eyesky.evaluation.trajectory import relative_pose_error, trajectory_error  # noqa: E402
+from eyesky.frames import make_T  # noqa: E402
 from eyesky.frontend._flight import FlightFrames, flight_frames  # noqa: E402
-from eyesky.frontend._geometry import inv_T, make_T  # noqa: E402
+from eyesky.frontend._geometry import inv_T  # noqa: E402
 from eyesky.frontend.ground import GroundEstimator  # noqa: E402
 from eyesky.frontend.vo import VisualOdometry, _ground_height, to_gray  # noqa: E402
 from eyesky.io.detections import read_ground_truth  # noqa: E402

@@ -94,10 +94,10 @@ def world_R_cam(
 
 
 def make_T(R: ArrayLike, t: ArrayLike) -> Array:
-    """4×4 pose from a rotation and a translation."""
+    """4×4 pose ``a_T_b`` from ``a_R_b`` (3, 3) and ``a_p_b`` (3,) [m] (or (3, 1))."""
     T = np.eye(4)
     T[:3, :3] = np.asarray(R, dtype=float)
-    T[:3, 3] = np.asarray(t, dtype=float)
+    T[:3, 3] = np.asarray(t, dtype=float).reshape(3)
     return T
 
 

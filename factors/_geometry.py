@@ -15,9 +15,8 @@ Array = NDArray[np.float64]
 
 
 def skew(w: ArrayLike) -> Array:
-    """The cross-product matrix ``[w]×`` with ``[w]× x = w × x``."""
-    x, y, z = np.asarray(w, dtype=float)
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    """The cross-product matrix ``[w]×`` with ``[w]× x = w × x`` (gtsam's ``SO3.Hat``)."""
+    return np.asarray(gtsam.SO3.Hat(np.asarray(w, dtype=float).reshape(3)))
 
 
 def as_rot3(R: gtsam.Rot3 | ArrayLike) -> gtsam.Rot3:

@@ -1,6 +1,11 @@
 """Small SE(3) helpers shared by the VO and depth frontends (numpy only).
 
 Tangent vectors follow gtsam's Pose3 order ``ξ = [ω; v]`` (rotation [rad], translation [m]).
+``make_T`` is :func:`eyesky.frames.make_T`; a rotation's log is ``gtsam.Rot3.Logmap``.  What
+is here is what gtsam does not do on arrays (``[w]×`` of (N, 3) vectors, points (N, 3) through
+a pose) and the exponential map the VO's Gauss–Newton steps take: ``gtsam.Pose3.Expmap`` is
+the same map (to 1e-15) and 15× faster, but not bit for bit, and a switch would change every
+VO pose of a run in its last digits.
 """
 
 from __future__ import annotations
@@ -29,22 +34,6 @@ def so3_exp(w: Array) -> Array:
     return np.eye(3) + np.sin(th) / th * K + (1.0 - np.cos(th)) / th**2 * (K @ K)
 
 
-def so3_log(R: Array) -> Array:
-    """(3, 3) rotation -> rotation vector (3,) [rad]."""
-    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    th = float(np.arccos(c))
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if th < 1e-8:
-        return v / 2.0
-    if th > np.pi - 1e-6:  # near pi: from the symmetric part
-        A = (R + np.eye(3)) / 2.0
-        axis = np.sqrt(np.clip(np.diag(A), 0.0, None))
-        k = int(np.argmax(axis))
-        axis = A[k] / max(axis[k], 1e-12)
-        return th * axis / np.linalg.norm(axis)
-    return th / (2.0 * np.sin(th)) * v
-
-
 def se3_exp(xi: Array) -> Array:
     """``Exp([ω; v])`` -> (4, 4), exact (with the left Jacobian on v)."""
     w, v = np.asarray(xi[:3], float), np.asarray(xi[3:], float)
@@ -66,13 +55,6 @@ def inv_T(T: Array) -> Array:
     out[:3, :3] = T[:3, :3].T
     out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
     return out
-
-
-def make_T(R: Array, t: Array) -> Array:
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = np.asarray(t, float).reshape(3)
-    return T
 
 
 def transform(T: Array, p: Array) -> Array:

@@ -51,10 +51,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from eyesky.frames import make_T
 from eyesky.frontend._depthfilter import Seeds, inverse_depth_tau2
 from eyesky.frontend._geometry import (
     inv_T,
-    make_T,
     rotation_angle_deg,
     se3_exp,
     skew,

@@ -7,7 +7,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from eyesky.frontend._geometry import make_T, transform
+from eyesky.frames import make_T
+from eyesky.frontend._geometry import transform
 from eyesky.frontend.depth import DepthConfig, epipolar_search, patch_depths, zncc
 from eyesky.records import Camera
 

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from eyesky.frontend._geometry import make_T
+from eyesky.frames import make_T
 from eyesky.frontend.depth import DepthConfig
 from eyesky.frontend.ground import (
     GroundConfig,

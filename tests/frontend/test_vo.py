@@ -9,13 +9,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import cv2
+import gtsam
 import numpy as np
 import pytest
 
 from eyesky.evaluation.trajectory import trajectory_error
 from eyesky.frontend._depthfilter import Seeds, inverse_depth_tau2
 from eyesky.frontend._flight import flight_frames
-from eyesky.frontend._geometry import inv_T, rotation_angle_deg, se3_exp, so3_log, transform
+from eyesky.frontend._geometry import inv_T, rotation_angle_deg, se3_exp, transform
 from eyesky.frontend.vo import (
     VisualOdometry,
     VoConfig,
@@ -69,7 +70,7 @@ def test_sparse_image_alignment_recovers_a_known_motion_over_a_plane(rng):
     E = T @ inv_T(cur_T_ref)
     assert n > 50 and mean_abs < 3.0
     # measured: 0.009° and 1.7 mm
-    assert np.degrees(np.linalg.norm(so3_log(E[:3, :3]))) < 0.02
+    assert np.degrees(np.linalg.norm(gtsam.Rot3.Logmap(gtsam.Rot3(E[:3, :3])))) < 0.02
     assert np.linalg.norm(E[:3, 3]) < 0.004  # of an 0.1 m motion
 
 
@@ -84,7 +85,7 @@ def test_refine_pose_converges_and_its_covariance_matches_monte_carlo(rng):
         uv = uv_true + rng.normal(0.0, 1.0, uv_true.shape)
         T, res, Hinv = refine_pose(world_p, uv, start, cam, iterations=10, huber_px=10.0)
         E = T @ inv_T(cam_T_world)
-        errs.append(np.r_[so3_log(E[:3, :3]), E[:3, 3]])
+        errs.append(np.r_[gtsam.Rot3.Logmap(gtsam.Rot3(E[:3, :3])), E[:3, 3]])
     errs = np.array(errs)
     assert np.median(res) < 1.5
     # Exp(ξ)·T with ξ = [ω; v]: for small errors ξ ≈ [log R; t] of E.
