@@ -32,7 +32,7 @@ no rotation, in both the alignment and the refinement.  Over near-planar ground 
 about the image x axis and a translation along y look alike (a condition number ~10⁴); without
 the prior the estimate slid along that valley and diverged within ~40 frames.
 
-**Failure**: too few inliers or a high photometric residual mark the frame ``"lost"``
+**Failure**: too few inliers or a high photometric residual mark the frame ``VoStatus.LOST``
 (``relative=None``: the backend bridges the gap with telemetry) and re-initialise from it.
 Nothing here raises on a bad image; ``ValueError`` only for a wrong shape or dtype.
 
@@ -47,6 +47,7 @@ import dataclasses
 import logging
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 
 import cv2
 import numpy as np
@@ -71,6 +72,7 @@ __all__ = [
     "VisualOdometry",
     "VoConfig",
     "VoFrame",
+    "VoStatus",
     "detect_features",
     "match_sift",
     "refine_matches",
@@ -120,20 +122,51 @@ class VoConfig:
     scale_gain: float = 0.0
 
 
+class VoStatus(StrEnum):
+    """What the VO did with a frame (a ``str``: ``VoStatus.LOST == "lost"``).
+
+    ``INIT``: initialising (no pose yet, or a map seeded here); ``OK``: tracked;
+    ``LOST``: tracking failed on this frame, the VO re-initialises from the next.
+    """
+
+    INIT = "init"
+    OK = "ok"
+    LOST = "lost"
+
+
+@dataclass
+class _InitTracks:
+    """A two-view initialisation in progress: the first frame's corners tracked by LK.
+
+    ``uv0``, ``uv_prev``, ``uv``: (N, 2) the surviving corners in the first, the previous and
+    the last frame [px]; ``gray``: the last image; ``world_R_cam0``: (3, 3) the first frame's
+    attitude (None without one); ``baro0``: its barometric height [m] (None without one);
+    ``frames``: frames tracked since the first.
+    """
+
+    uv0: Array
+    uv_prev: Array
+    uv: Array
+    gray: np.ndarray
+    world_R_cam0: Array | None
+    baro0: float | None
+    frames: int = 0
+
+
 @dataclass(frozen=True)
 class VoFrame:
     """The VO result for one frame.
 
     ``relative``: the previous frame -> this frame (``prev_T_cur``, optical frames) with its
-    covariance, or None while initialising or when lost.  ``status``: ``"init"``, ``"ok"``
-    or ``"lost"``.  ``keyframe``: a keyframe was made here.  ``n_tracked``: inlier map points
+    covariance, or None while initialising or when lost.  ``status``: a :class:`VoStatus`.
+    ``keyframe``: a keyframe was made here.  ``n_tracked``: inlier map points
     (or init tracks).  ``world_T_cam``: (4, 4) the VO's own pose in its world (ENU axes from
     the first attitude, metric scale from the barometer), None until initialised.
     ``photometric``: mean |residual| of the sparse image alignment [grey levels] (NaN if none).
     """
 
     relative: RelativePose | None
-    status: str
+    status: VoStatus
     keyframe: bool
     n_tracked: int
     world_T_cam: Array | None
@@ -548,8 +581,8 @@ class VisualOdometry:
     # --- state ------------------------------------------------------------------------------
 
     def _reset(self) -> None:
-        self.state = "init"
-        self._init: dict | None = None
+        self.state = VoStatus.INIT  # INIT until a map exists, then OK
+        self._init: _InitTracks | None = None
         self._feat = _Features.empty()
         self._kf_poses: list[Array] = []
         self._prev_gray: np.ndarray | None = None
@@ -618,7 +651,7 @@ class VisualOdometry:
             uv, f, np.zeros(len(uv), int), filt, np.ones(len(uv), bool), np.zeros(len(uv), int)
         )
         self._start_tracking(gray, T)
-        return VoFrame(None, "init", True, len(uv), T.copy())
+        return VoFrame(None, VoStatus.INIT, True, len(uv), T.copy())
 
     def track(
         self,
@@ -640,14 +673,14 @@ class VisualOdometry:
         if baro_alt is not None and not math.isfinite(float(baro_alt)):
             baro_alt = None
         try:
-            if self.state == "init":
+            if self.state is VoStatus.INIT:
                 return self._initialise(gray, world_R_cam, baro_alt)
             return self._track(gray, baro_alt)
         except (cv2.error, np.linalg.LinAlgError, ValueError, FloatingPointError) as e:
             # Never crash on an image: mark the gap and start again.
             logger.warning("VO failed on the frame at %.3f s (%s): re-initialising", time, e)
             self._lose()
-            return VoFrame(None, "lost", False, 0, None)
+            return VoFrame(None, VoStatus.LOST, False, 0, None)
 
     # --- initialisation ---------------------------------------------------------------------
 
@@ -663,24 +696,16 @@ class VisualOdometry:
         st = self._init
         if st is None:
             uv0 = detect_features(gray, c.grid_cell // 2, c.fast_threshold, 4 * c.max_features)
-            self._init = {
-                "uv0": uv0,
-                "uv": uv0.copy(),
-                "uv_prev": uv0.copy(),
-                "gray": gray,
-                "R0": world_R_cam,
-                "baro0": baro_alt,
-                "n": 0,
-            }
-            return VoFrame(None, "init", False, len(uv0), None)
-        st["n"] += 1
-        if len(st["uv"]) < c.init_min_inliers:
+            self._init = _InitTracks(uv0, uv0.copy(), uv0.copy(), gray, world_R_cam, baro_alt)
+            return VoFrame(None, VoStatus.INIT, False, len(uv0), None)
+        st.frames += 1
+        if len(st.uv) < c.init_min_inliers:
             self._init = None
             return self._initialise(gray, world_R_cam, baro_alt)
         nxt, status, _ = cv2.calcOpticalFlowPyrLK(
-            st["gray"],
+            st.gray,
             gray,
-            st["uv"].astype(np.float32).reshape(-1, 1, 2),
+            st.uv.astype(np.float32).reshape(-1, 1, 2),
             None,
             winSize=(c.lk_window, c.lk_window),
             maxLevel=3,
@@ -689,18 +714,18 @@ class VisualOdometry:
         ok = status.ravel() == 1
         ok &= (nxt[:, 0] >= 0) & (nxt[:, 0] < gray.shape[1]) & (nxt[:, 1] >= 0)
         ok &= nxt[:, 1] < gray.shape[0]
-        st["uv0"], st["uv_prev"], st["uv"] = st["uv0"][ok], st["uv"][ok], nxt[ok]
-        st["gray"] = gray
-        n = len(st["uv"])
-        if n < c.init_min_inliers or st["n"] > c.init_max_frames:
+        st.uv0, st.uv_prev, st.uv = st.uv0[ok], st.uv[ok], nxt[ok]
+        st.gray = gray
+        n = len(st.uv)
+        if n < c.init_min_inliers or st.frames > c.init_max_frames:
             self._init = None
             return self._initialise(gray, world_R_cam, baro_alt)
-        disparity = float(np.median(np.linalg.norm(st["uv"] - st["uv0"], axis=1)))
+        disparity = float(np.median(np.linalg.norm(st.uv - st.uv0, axis=1)))
         if disparity < c.init_min_disparity:
-            return VoFrame(None, "init", False, n, None)
+            return VoFrame(None, VoStatus.INIT, False, n, None)
         out = self._two_view(gray, world_R_cam, baro_alt)
         if out is None:
-            return VoFrame(None, "init", False, n, None)
+            return VoFrame(None, VoStatus.INIT, False, n, None)
         return out
 
     def _two_view(
@@ -708,7 +733,7 @@ class VisualOdometry:
     ) -> VoFrame | None:
         c, st, K = self.config, self._init, self.camera.K
         assert st is not None
-        uv0, uv1 = st["uv0"], st["uv"]
+        uv0, uv1 = st.uv0, st.uv
         E_all, mask0 = cv2.findEssentialMat(uv0, uv1, K, cv2.RANSAC, 0.999, 1.0)
         if E_all is None or E_all.shape[1:] != (3,) or len(E_all) % 3:
             return None
@@ -716,8 +741,8 @@ class VisualOdometry:
         # the two decompositions of the plane's homography, and the one with most inliers is
         # often the mirrored one.  Keep solutions whose rotation agrees with the attitude.
         R_att = None
-        if st["R0"] is not None and world_R_cam is not None:
-            R_att = world_R_cam.T @ st["R0"]  # cam1_R_cam0 from the log
+        if st.world_R_cam0 is not None and world_R_cam is not None:
+            R_att = world_R_cam.T @ st.world_R_cam0  # cam1_R_cam0 from the log
         best = None
         for i in range(0, len(E_all), 3):
             n_in, R, t, mask = cv2.recoverPose(E_all[i : i + 3], uv0, uv1, K, mask=mask0.copy())
@@ -746,12 +771,12 @@ class VisualOdometry:
         if good.sum() < c.init_min_inliers:
             return None
         X = X[good]
-        uv0_g, uv1_g, uvp_g = uv0[inl][good], uv1[inl][good], st["uv_prev"][inl][good]
+        uv0_g, uv1_g, uvp_g = uv0[inl][good], uv1[inl][good], st.uv_prev[inl][good]
         # Metric scale: the camera's height above the ground = the barometric height (its zero
         # is the take-off ground).  With the attitude, "up" is known and the ground is the
         # densest height among the points (roofs and slopes are minorities); without it, the
         # dominant RANSAC plane.
-        R0 = st["R0"] if st["R0"] is not None else world_R_cam
+        R0 = st.world_R_cam0 if st.world_R_cam0 is not None else world_R_cam
         c1 = -R.T @ t.ravel()  # centre of camera 1 in camera 0
         med = float(np.median(X[:, 2]))
         scale = 1.0 / med  # no barometer: unit median depth
@@ -767,17 +792,17 @@ class VisualOdometry:
                 n_up = n if d > 0 else -n  # towards camera 0 (at the origin)
                 h0 = abs(d)
         if h0 is not None and h0 > 0:
-            heights = {"baro0": h0, "baro1": h0 + float(n_up @ c1)}
-            baros = {"baro0": st["baro0"], "baro1": baro_alt}
-            used = [k for k, b in baros.items() if b is not None and b > 0]
+            # (barometric height, height over the plane in map units) of frames 0 and 1
+            pairs = [(st.baro0, h0), (baro_alt, h0 + float(n_up @ c1))]
+            used = [(b, h) for b, h in pairs if b is not None and b > 0]
             if used:
-                scale = float(sum(baros[k] for k in used) / sum(heights[k] for k in used))
+                scale = float(sum(b for b, _ in used) / sum(h for _, h in used))
         world_R_cam0 = R0 if R0 is not None else np.eye(3)
         self._init_R0 = R0
         if self._last_world_p is not None:
             origin = self._last_world_p.copy()
         else:
-            origin = np.array([0.0, 0.0, st["baro0"] if st["baro0"] is not None else 0.0])
+            origin = np.array([0.0, 0.0, st.baro0 if st.baro0 is not None else 0.0])
         world_T_cam0 = make_T(world_R_cam0, origin)
         world_T_cur = world_T_cam0 @ inv_T(make_T(R, t.ravel() * scale))
         world_X = transform(world_T_cam0, X * scale)
@@ -807,7 +832,7 @@ class VisualOdometry:
         logger.info("VO initialised: %d points, scale %.3f m per unit baseline", k, scale)
         return VoFrame(
             RelativePose(rel.copy(), self._covariance(2.0 * Hinv)),
-            "ok",
+            VoStatus.OK,
             True,
             k,
             world_T_cur.copy(),
@@ -818,7 +843,7 @@ class VisualOdometry:
         self._prev_pyr = _pyramid(gray, self.config.pyramid_levels)
         self._prev_T = world_T_cam.copy()
         self._new_keyframe(gray, world_T_cam)
-        self.state = "ok"
+        self.state = VoStatus.OK
 
     # --- tracking ---------------------------------------------------------------------------
 
@@ -921,7 +946,7 @@ class VisualOdometry:
         self._prev_gray, self._prev_pyr, self._prev_T = gray, pyr, world_T_cur
         return VoFrame(
             RelativePose(rel.copy(), self._covariance(Hinv)),
-            "ok",
+            VoStatus.OK,
             kf,
             int(inl.sum()),
             world_T_cur.copy(),
@@ -966,7 +991,7 @@ class VisualOdometry:
     def _lost(self, why: str) -> VoFrame:
         logger.info("VO lost (%s): re-initialising", why)
         self._lose()
-        return VoFrame(None, "lost", False, 0, None)
+        return VoFrame(None, VoStatus.LOST, False, 0, None)
 
     def _lk(
         self, g0: np.ndarray, g1: np.ndarray, uv0: Array, guess: Array, levels: int

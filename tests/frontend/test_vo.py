@@ -20,6 +20,7 @@ from eyesky.frontend._geometry import inv_T, rotation_angle_deg, se3_exp, transf
 from eyesky.frontend.vo import (
     VisualOdometry,
     VoConfig,
+    VoStatus,
     _pyramid,
     detect_features,
     match_sift,
@@ -209,6 +210,7 @@ def test_blank_and_noise_frames_are_lost_not_raised(euroc, rng):
     assert vo.track(imgs[1], 0.05).status == "ok"
     blank = vo.track(np.zeros_like(imgs[2]), 0.10)
     assert blank.status == "lost" and blank.relative is None and blank.world_T_cam is None
+    assert blank.status is VoStatus.LOST and vo.state is VoStatus.INIT  # re-initialising
     noise = rng.integers(0, 256, imgs[3].shape, dtype=np.uint8)
     assert vo.track(noise, 0.15).relative is None
     assert vo.track(cv2.cvtColor(imgs[4], cv2.COLOR_GRAY2BGR), 0.2).status == "init"
