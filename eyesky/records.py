@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from enum import IntEnum
 from pathlib import Path
 from typing import Any
 
@@ -17,27 +18,46 @@ from numpy.typing import ArrayLike, NDArray
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: VisDrone-MOT categories (FORMATS.md); 0 and 11 are ignored regions / others.
-VISDRONE_CATEGORIES: dict[int, str] = {
-    0: "ignored",
-    1: "pedestrian",
-    2: "people",
-    3: "bicycle",
-    4: "car",
-    5: "van",
-    6: "truck",
-    7: "tricycle",
-    8: "awning-tricycle",
-    9: "bus",
-    10: "motor",
-    11: "others",
-}
-CATEGORY_IDS: dict[str, int] = {name: k for k, name in VISDRONE_CATEGORIES.items()}
+
+class Category(IntEnum):
+    """VisDrone-MOT object categories (FORMATS.md): the ids of the detection and ground-truth
+    files; 0 and 11 are ignored regions / others, ``UNKNOWN`` (-1) anything else (e.g. -1 in
+    MOT files, a false positive of the fault model).
+
+    An ``int`` (``Category.CAR == 4``), so the id arrays of :class:`Boxes` hold them as they
+    are.  The VisDrone name (``label``, e.g. ``"awning-tricycle"``) is for the files that
+    write names: ``tracks.txt``, ``objects.csv``, ``measurements.jsonl``.
+    """
+
+    UNKNOWN = -1
+    IGNORED = 0
+    PEDESTRIAN = 1
+    PEOPLE = 2
+    BICYCLE = 3
+    CAR = 4
+    VAN = 5
+    TRUCK = 6
+    TRICYCLE = 7
+    AWNING_TRICYCLE = 8
+    BUS = 9
+    MOTOR = 10
+    OTHERS = 11
+
+    @property
+    def label(self) -> str:
+        """The VisDrone name: ``"car"``, ``"awning-tricycle"``, ``"unknown"``."""
+        return self.name.lower().replace("_", "-")
+
+    @classmethod
+    def of(cls, category: int | str | Category) -> Category:
+        """A category from its id or its VisDrone name; ``UNKNOWN`` for anything else."""
+        if isinstance(category, str):
+            return _CATEGORY_OF_LABEL.get(category, cls.UNKNOWN)
+        k = int(category)
+        return cls(k) if k in cls._value2member_map_ else cls.UNKNOWN
 
 
-def category_name(category: int) -> str:
-    """VisDrone category number -> name ("unknown" for anything else, e.g. -1 in MOT files)."""
-    return VISDRONE_CATEGORIES.get(int(category), "unknown")
+_CATEGORY_OF_LABEL: dict[str, Category] = {c.label: c for c in Category}
 
 
 @dataclass(frozen=True)
@@ -380,21 +400,25 @@ def _num(x: Any) -> float | None:
 class TrackObservation:
     """One tracked box in one frame.
 
+    ``category``: a :class:`Category` (an id or a VisDrone name is converted to one).
     ``uv``: (2,) the box's bottom-centre pixel, undistorted (the footpoint, paper Sec. 3.4).
     ``ltwh``: (4,) the box [px].  ``region``: the ground region under it (0 = take-off ground).
     """
 
     id: int
-    category: str
+    category: Category
     uv: Array
     ltwh: Array
     score: float
     region: int = 0
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "category", Category.of(self.category))
+
     def to_json(self) -> list[Any]:
         return [
             self.id,
-            self.category,
+            self.category.label,
             *self.uv.tolist(),
             *self.ltwh.tolist(),
             self.score,
@@ -405,7 +429,7 @@ class TrackObservation:
     def from_json(cls, a: list[Any]) -> TrackObservation:
         return cls(
             int(a[0]),
-            str(a[1]),
+            Category.of(str(a[1])),
             np.array(a[2:4], float),
             np.array(a[4:8], float),
             float(a[8]),
@@ -536,18 +560,22 @@ class CameraState:
 class ObjectState:
     """One object at one frame, as estimated.
 
+    ``category``: a :class:`Category` (an id or a VisDrone name is converted to one);
     ``world_p``: (3,) ground point [m]; ``covariance``: (3, 3) [m²] or None; ``velocity``: (3,)
     [m/s]; ``range_m``: camera centre -> object [m]; ``ltwh``/``score``: the tracked box.
     """
 
     id: int
-    category: str
+    category: Category
     world_p: Array
     covariance: Array | None
     velocity: Array
     range_m: float
     ltwh: Array
     score: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "category", Category.of(self.category))
 
 
 @dataclass(frozen=True)

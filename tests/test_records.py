@@ -52,3 +52,27 @@ def test_trajectory_matrices_round_trip(rng):
     R = Rotation.random(5, random_state=1).as_matrix()
     tr = Trajectory.from_matrices(np.arange(5.0), R, rng.normal(size=(5, 3)))
     np.testing.assert_allclose(tr.world_R_cam, R, atol=1e-12)
+
+
+def test_categories_are_the_visdrone_ids_with_their_names():
+    from eyesky.records import Category
+
+    names = "ignored pedestrian people bicycle car van truck tricycle awning-tricycle bus motor"
+    for k, name in enumerate([*names.split(), "others"]):
+        assert Category(k) == k and Category(k).label == name and Category.of(name) is Category(k)
+    assert Category.of(-1) is Category.of(12) is Category.of("bogus") is Category.UNKNOWN
+    assert Category.UNKNOWN.label == "unknown" and Category.of(np.int64(9)) is Category.BUS
+    assert np.array([Category.CAR, Category.BUS]).dtype.kind == "i"
+
+
+def test_track_observation_category_is_typed_in_memory_and_a_name_in_json():
+    from eyesky.records import Category, TrackObservation
+
+    obs = TrackObservation(3, Category.AWNING_TRICYCLE, np.zeros(2), np.ones(4), 0.5, 7)
+    row = obs.to_json()
+    assert row[1] == "awning-tricycle"
+    back = TrackObservation.from_json(row)
+    assert back.category is Category.AWNING_TRICYCLE and back.to_json() == row
+    # A name or a raw id from a caller becomes the category once, on construction.
+    assert TrackObservation(3, "car", np.zeros(2), np.ones(4), 0.5).category is Category.CAR
+    assert TrackObservation(3, -1, np.zeros(2), np.ones(4), 0.5).category is Category.UNKNOWN

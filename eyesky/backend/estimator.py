@@ -38,6 +38,7 @@ from eyesky.config import EstimatorConfig
 from eyesky.records import (
     Array,
     Camera,
+    Category,
     FrameEstimate,
     FrameMeasurements,
     GroundObservation,
@@ -49,7 +50,14 @@ from eyesky.records import (
 logger = logging.getLogger(__name__)
 
 # Birth velocity sigma multipliers by class: vehicles may already be moving fast when first seen.
-_BIRTH_SCALE = {"car": 5.0, "van": 5.0, "truck": 5.0, "bus": 5.0, "motor": 4.0, "bicycle": 2.0}
+_BIRTH_SCALE = {
+    Category.CAR: 5.0,
+    Category.VAN: 5.0,
+    Category.TRUCK: 5.0,
+    Category.BUS: 5.0,
+    Category.MOTOR: 4.0,
+    Category.BICYCLE: 2.0,
+}
 
 
 @dataclass
@@ -438,7 +446,7 @@ class _Builder:
         for f in factors.make_on_ground_factors(P(n), G(o.region), Q(n), cfg.on_ground_sigma):
             graph.add(f)
         if linked:
-            qx, qy, qz = factors.q_for(o.category)
+            qx, qy, qz = factors.q_for(o.category.label)
             # The ground holds the object's height; a stiff vertical model only hurts conditioning.
             q = (qx, qy, max(qz, cfg.vertical_q))
             graph.add(factors.make_motion_factor(P(prev.n), V(prev.n), P(n), V(n), prev.time, t, q))

@@ -39,12 +39,12 @@ from eyesky.records import (
     Array,
     Boxes,
     Camera,
+    Category,
     FrameEstimate,
     FrameMeasurements,
     ObjectState,
     TrackObservation,
     Trajectory,
-    category_name,
 )
 
 logger = logging.getLogger(__name__)
@@ -147,7 +147,7 @@ def _detections_as_observations(
         uv = camera.undistort_points(b.bottom_centre)
         return tuple(
             TrackObservation(
-                -(j + 1), category_name(b.category[j]), uv[j], b.ltwh[j], float(b.score[j]), -1
+                -(j + 1), Category.of(b.category[j]), uv[j], b.ltwh[j], float(b.score[j]), -1
             )
             for j in range(len(b))
         )

@@ -28,11 +28,11 @@ from eyesky.records import (
     Boxes,
     Camera,
     CameraState,
+    Category,
     FrameMeasurements,
     GroundObservation,
     RelativePose,
     TrackObservation,
-    category_name,
 )
 
 __all__ = ["FrameContext", "Frontend"]
@@ -137,7 +137,7 @@ class Frontend:
             tracks=tuple(
                 TrackObservation(
                     int(tracks.id[j]),
-                    category_name(tracks.category[j]),
+                    Category.of(tracks.category[j]),
                     uv[j],
                     tracks.ltwh[j].copy(),
                     float(tracks.score[j]),

@@ -24,16 +24,15 @@ from eyesky.errors import EyeskyError
 from eyesky.frames import enu_to_geodetic
 from eyesky.io.detections import format_track_row
 from eyesky.records import (
-    CATEGORY_IDS,
     Boxes,
     Camera,
+    Category,
     EstimatorSummary,
     FrameEstimate,
     FrameMeasurements,
     GeoPoint,
     GroundPlane,
     Trajectory,
-    category_name,
 )
 from eyesky.regions import cell_extent
 
@@ -90,7 +89,7 @@ def write_objects_3d(path: str | Path, boxes: Boxes) -> None:
         for i in order:
             e, n, u = boxes.world[i]
             f.write(
-                f"{boxes.frame[i]},{boxes.id[i]},{category_name(boxes.category[i])},"
+                f"{boxes.frame[i]},{boxes.id[i]},{Category.of(boxes.category[i]).label},"
                 f"{e:.4f},{n:.4f},{u:.4f}\n"
             )
 
@@ -611,7 +610,7 @@ class RunWriter:
             ltwh=np.array([o.ltwh for o in objs]).reshape(-1, 4),
             id=[o.id for o in objs],
             score=[o.score for o in objs],
-            category=[CATEGORY_IDS.get(o.category, -1) for o in objs],
+            category=[int(o.category) for o in objs],
             world=world,
         )
         geo = enu_to_geodetic(world, home.as_tuple()) if home is not None and len(world) else None
@@ -620,7 +619,7 @@ class RunWriter:
                 frame=fe.frame,
                 time=fe.time,
                 id=o.id,
-                category=o.category,
+                category=o.category.label,
                 world_p_obj=o.world_p,
                 sigma=np.sqrt(np.diag(o.covariance))
                 if o.covariance is not None
