@@ -13,10 +13,10 @@ import json
 import logging
 import math
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, TextIO, cast, get_args
+from typing import Any, Literal, TextIO, TypeVar, cast, get_args
 
 import numpy as np
 
@@ -37,6 +37,7 @@ from eyesky.records import (
 from eyesky.regions import cell_extent
 
 logger = logging.getLogger(__name__)
+T = TypeVar("T")
 
 OBJECTS_HEADER = (
     "frame,time,id,class,east,north,up,sigma_east,sigma_north,sigma_up,range_m,lat,lon,alt"
@@ -462,11 +463,16 @@ def write_ground(path: str | Path, ground: GroundMap) -> None:
 
 def read_ground(path: str | Path) -> GroundMap:
     """Read ``ground.json``; :class:`EyeskyError` naming the file and the problem if bad."""
+    return _read_record(path, GroundMap.from_json, "a ground map")
+
+
+def _read_record(path: str | Path, from_json: Callable[[Any], T], what: str) -> T:
+    """A JSON file through a record's ``from_json``; its ``ValueError`` as one clear line."""
     data = read_json(path)
     try:
-        return GroundMap.from_json(data)
+        return from_json(data)
     except ValueError as e:
-        raise EyeskyError(path, f"not a ground map: {e}") from None
+        raise EyeskyError(path, f"not {what}: {e}") from None
 
 
 # --- ground.json, summary.json, measurements.jsonl ---------------------------------------------
@@ -791,11 +797,7 @@ def write_summary(path: str | Path, summary: RunSummary) -> None:
 
 def read_summary(path: str | Path) -> RunSummary:
     """Read ``summary.json``; :class:`EyeskyError` naming the file and the problem if bad."""
-    data = read_json(path)
-    try:
-        return RunSummary.from_json(data)
-    except ValueError as e:
-        raise EyeskyError(path, f"not a run summary: {e}") from None
+    return _read_record(path, RunSummary.from_json, "a run summary")
 
 
 @dataclass(frozen=True)
