@@ -4,12 +4,20 @@
 
 Detections are made from each sequence's ground truth with a detector's faults
 (:mod:`eyesky.tracking.faults`: jitter, 10–30 % misses in bursts, fragments, false positives;
-seeded, the miss rate drawn per sequence), then tracked by every tracker on the same
-detections: the first-version IoU tracker, ByteTrack and OC-SORT (the ``trackers`` package,
-Apache-2.0) and TNT (:mod:`eyesky.tracking.tnt`, offline and online).  TrackEval HOTA / IDF1 /
-MOTA / IDSW per sequence and combined — over the sequences held out from TrackletNet's
-training (:data:`eyesky.tracking.train.HELD_OUT`) and over all — and the tracking speed in
-frames/s (detector excluded).
+the miss rate drawn per sequence), then tracked by every tracker on the same detections: the
+first-version IoU tracker, ByteTrack and OC-SORT (the ``trackers`` package, Apache-2.0) and
+TNT (:mod:`eyesky.tracking.tnt`, offline and online).  Each sequence has its own random stream,
+seeded by ``--seed`` and the sequence's name, so adding or dropping a sequence changes no
+other's detections.  TrackEval HOTA / IDF1 / MOTA / IDSW per sequence and combined, and the
+tracking speed in frames/s (detector excluded).
+
+The headline is on the sequences held out from TrackletNet's training
+(:data:`eyesky.tracking.train.HELD_OUT`) only; "all" includes the training sequences and is
+printed for reference.  The held-out sequences are also tracked under :data:`UNSEEN_FAULTS`,
+a detector worse than any TrackletNet was trained on (training draws the defaults of
+:class:`~eyesky.tracking.faults.DetectorFaults` with the miss rate in [0.1, 0.3]): twice the
+jitter, 40 % misses in 3× longer bursts, 2.5× the fragments, 3× the false positives, which
+persist twice as long.
 
 Occlusion: simulated flights (``eyesky.sim``, every scene has a pedestrian passing behind a
 billboard for ~1.5 s, others are hidden by the scenery for shorter spells), tracked from the
@@ -28,6 +36,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +61,21 @@ MDMT = (
 )
 
 Tracker = Callable[[Boxes, object | None], Boxes]
+
+#: A detector outside TrackletNet's training distribution (module docstring).
+UNSEEN_FAULTS = DetectorFaults(
+    jitter=0.10,
+    miss_rate=0.40,
+    burst_frames=24.0,
+    fragment_rate=0.05,
+    fp_per_frame=3.0,
+    fp_persist_frames=10.0,
+)
+
+
+def sequence_rng(seed: int, name: str, stream: int = 0) -> np.random.Generator:
+    """The random stream of one sequence: ``seed``, the name's CRC-32 and ``stream``."""
+    return np.random.default_rng([seed, zlib.crc32(name.encode()), stream])
 
 
 def _tnt_online(dets: Boxes, frames: object | None = None) -> Boxes:
@@ -184,76 +208,100 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(1)
     names = args.sequences or sorted(p.stem for p in MDMT.glob("*.txt"))
-    rng = np.random.default_rng(args.seed)
     runners = trackers_under_test()
     missing = [k for k, v in runners.items() if v is None]
     live = {k: v for k, v in runners.items() if v is not None}
     print("# tracking benchmark: MDMT ground truth with detector faults\n")
     if missing:
         print(f"not installed, skipped: {', '.join(missing)} (pip install trackers)\n")
-    cols = " | ".join(f"{k} IDF1/HOTA" for k in live)
-    print(f"| sequence | held out | frames | GT ids | boxes/frame | miss | {cols} |")
-    print("|---" * (6 + len(live)) + "|")
-    scores = {k: {"held out": _Score([]), "all": _Score([]), "30+": _Score([])} for k in live}
-    for name in names:
-        gt = read_ground_truth(MDMT / f"{name}.txt")
-        miss = float(rng.uniform(0.1, 0.3))
-        det = detections_from_ground_truth(gt, rng, DetectorFaults(miss_rate=miss))
-        n = int(gt.frame.max())
-        cells = []
-        for k, run in live.items():
-            tic = time.perf_counter()
-            tracks = run(det, None)
-            dt = time.perf_counter() - tic
-            m = mot_metrics(gt, tracks, motmetrics=False)
-            cells.append(f"{100 * m.idf1:.1f} / {100 * m.hota:.1f}")
-            sets = ["all", "held out"] if name in HELD_OUT else ["all"]
-            if len(gt) / n >= 30:
-                sets.append("30+")
-            for s in sets:
-                sc = scores[k][s]
-                sc.pairs.append((gt, tracks))
-                sc.frames += n
-                sc.seconds += dt
-        print(
-            f"| {name} | {'yes' if name in HELD_OUT else ''} | {n} | {len(np.unique(gt.id))} | "
-            f"{len(gt) / n:.0f} | {miss:.2f} | {' | '.join(cells)} |",
-            flush=True,
-        )
-    print("\n## combined\n")
-    print("| tracker | sequences | HOTA | IDF1 | MOTA | IDSW | frames/s |")
-    print("|---|---|---|---|---|---|---|")
-    summary: dict[tuple[str, str], tuple[float, float]] = {}
-    for s in ("held out", "all"):
-        for k in live:
-            sc = scores[k][s]
-            if not sc.pairs:
-                continue
-            c = mot_metrics_combined(sc.pairs, motmetrics=False)
-            summary[(k, s)] = (100 * c.hota, 100 * c.idf1)
-            label = f"held out ({len(sc.pairs)})" if s == "held out" else f"all ({len(sc.pairs)})"
+    held = [n for n in names if n in HELD_OUT]
+    sets = {
+        "held out": {k: _Score([]) for k in live},
+        "held out, unseen faults": {k: _Score([]) for k in live},
+        "all": {k: _Score([]) for k in live},
+        "30+": {k: _Score([]) for k in live},
+    }
+
+    def track_table(title: str, seqs: list[str], unseen: bool) -> None:
+        cols = " | ".join(f"{k} IDF1/HOTA" for k in live)
+        print(f"### {title}\n")
+        print(f"| sequence | held out | frames | GT ids | boxes/frame | miss | {cols} |")
+        print("|---" * (6 + len(live)) + "|")
+        for name in seqs:
+            gt = read_ground_truth(MDMT / f"{name}.txt")
+            rng = sequence_rng(args.seed, name, 1 if unseen else 0)
+            faults = (
+                UNSEEN_FAULTS if unseen else DetectorFaults(miss_rate=float(rng.uniform(0.1, 0.3)))
+            )
+            det = detections_from_ground_truth(gt, rng, faults)
+            n = int(gt.frame.max())
+            if unseen:
+                into = ["held out, unseen faults"]
+            else:
+                into = ["all", "held out"] if name in HELD_OUT else ["all"]
+                if len(gt) / n >= 30:
+                    into.append("30+")
+            cells = []
+            for k, run in live.items():
+                tic = time.perf_counter()
+                tracks = run(det, None)
+                dt = time.perf_counter() - tic
+                m = mot_metrics(gt, tracks, motmetrics=False)
+                cells.append(f"{100 * m.idf1:.1f} / {100 * m.hota:.1f}")
+                for s in into:
+                    sc = sets[s][k]
+                    sc.pairs.append((gt, tracks))
+                    sc.frames += n
+                    sc.seconds += dt
             print(
-                f"| {k} | {label} | {100 * c.hota:.1f} | {100 * c.idf1:.1f} | "
+                f"| {name} | {'yes' if name in HELD_OUT else ''} | {n} | "
+                f"{len(np.unique(gt.id))} | {len(gt) / n:.0f} | {faults.miss_rate:.2f} | "
+                f"{' | '.join(cells)} |",
+                flush=True,
+            )
+        print()
+
+    track_table("per sequence: faults like TrackletNet's training", names, unseen=False)
+    if held:
+        track_table("held-out sequences: unseen faults (UNSEEN_FAULTS)", held, unseen=True)
+
+    summary: dict[tuple[str, str], tuple[float, float]] = {}
+
+    def combined(title: str, which: str) -> None:
+        print(f"## {title}\n")
+        if not sets[which][next(iter(live))].pairs:
+            print("(no such sequences in this run)\n")
+            return
+        print("| tracker | sequences | HOTA | IDF1 | MOTA | IDSW | frames/s |")
+        print("|---|---|---|---|---|---|---|")
+        for k in live:
+            sc = sets[which][k]
+            c = mot_metrics_combined(sc.pairs, motmetrics=False)
+            summary[(k, which)] = (100 * c.hota, 100 * c.idf1)
+            print(
+                f"| {k} | {len(sc.pairs)} | {100 * c.hota:.1f} | {100 * c.idf1:.1f} | "
                 f"{100 * c.mota:.1f} | {c.idsw} | {sc.frames / max(sc.seconds, 1e-9):.0f} |"
             )
-    dense = scores[next(iter(live))]["30+"]
-    speeds = ", ".join(
-        f"{k} {scores[k]['30+'].frames / max(scores[k]['30+'].seconds, 1e-9):.0f}" for k in live
-    )
-    print(
-        f"\nframes/s on the {len(dense.pairs)} sequences with >= 30 objects per frame "
-        f"(1 CPU thread, detector excluded): {speeds} (target for TNT: >= 100)"
-    )
-    base = [k for k in ("ByteTrack", "OC-SORT") if k in live]
-    for s in ("held out", "all"):
-        if base and ("TNT", s) in summary:
-            best_h = max(summary[(b, s)][0] for b in base)
-            best_i = max(summary[(b, s)][1] for b in base)
-            h, i = summary[("TNT", s)]
+        base = [b for b in ("ByteTrack", "OC-SORT") if b in live]
+        if base and "TNT" in live:
+            best_h = max(summary[(b, which)][0] for b in base)
+            best_i = max(summary[(b, which)][1] for b in base)
+            h, i = summary[("TNT", which)]
             print(
-                f"\nTNT vs best of {'/'.join(base)} ({s}): IDF1 {i - best_i:+.1f}, "
+                f"\nTNT vs best of {'/'.join(base)}: IDF1 {i - best_i:+.1f}, "
                 f"HOTA {h - best_h:+.1f} points (target: +5)"
             )
+        print()
+
+    combined("headline: held-out sequences (never seen in TrackletNet's training)", "held out")
+    combined("held-out sequences under unseen faults", "held out, unseen faults")
+    combined("all sequences (includes TrackletNet's training sequences: reference only)", "all")
+    dense = sets["30+"]
+    speeds = ", ".join(f"{k} {dense[k].frames / max(dense[k].seconds, 1e-9):.0f}" for k in live)
+    print(
+        f"frames/s on the {len(dense[next(iter(live))].pairs)} sequences with >= 30 objects per "
+        f"frame (1 CPU thread, detector excluded): {speeds} (target for TNT: >= 100)"
+    )
 
     print("\n## occlusion: simulated flights, pedestrians hidden >= 15 frames\n")
     from eyesky.io.video import open_frames
