@@ -34,7 +34,10 @@ def _type_name(tp: Any) -> str:
     if origin in (typing.Union, types.UnionType):
         return " or ".join(_type_name(a) for a in get_args(tp))
     if origin is tuple:
-        return f"a list of {_type_name(get_args(tp)[0])}"
+        args = get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_type_name(args[0])}"
+        return f"a list of {len(args)}: " + ", ".join(_type_name(a) for a in args)
     if tp is type(None):
         return "null"
     if dataclasses.is_dataclass(tp):
@@ -85,10 +88,13 @@ def _convert(value: Any, tp: Any, key: str, where: str) -> Any:
     if origin is tuple:
         if not isinstance(value, list | tuple):
             raise bad()
-        (elem, *rest) = get_args(tp)
-        if rest and rest != [Ellipsis]:
-            raise TypeError("only tuple[X, ...] is supported in configs")
-        return tuple(_convert(v, elem, f"{key}[{i}]", where) for i, v in enumerate(value))
+        args = get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:  # tuple[X, ...]
+            args = (args[0],) * len(value)
+        elif len(value) != len(args):  # tuple[X, Y]: exactly that many
+            raise bad()
+        pairs = enumerate(zip(value, args, strict=True))
+        return tuple(_convert(v, a, f"{key}[{i}]", where) for i, (v, a) in pairs)
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value, where, prefix=key)  # type: ignore[arg-type]
     raise TypeError(f"unsupported config type {tp!r}")
