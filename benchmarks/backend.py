@@ -38,7 +38,7 @@ from eyesky.backend.estimator import (
     batch_graph,
 )
 from eyesky.backend.keys import G, P, Q, V, X
-from eyesky.config import EstimatorConfig, PipelineConfig
+from eyesky.config import EstimatorConfig, FrontendConfig, PipelineConfig
 from eyesky.evaluation.localization import LocalizationResult, evaluate_localization
 from eyesky.evaluation.table2 import (
     estimates_to_boxes,
@@ -147,7 +147,10 @@ def run_one(
         run,
         dataclasses.replace(
             base,
-            frontend=dataclasses.replace(base.frontend, vo=False, ground=False),
+            frontend=FrontendConfig(
+                vo=dataclasses.replace(base.frontend.vo, enabled=False),
+                ground=dataclasses.replace(base.frontend.ground, enabled=False),
+            ),
             localizer=dataclasses.replace(base.localizer, method="flat"),
         ),
     )

@@ -18,7 +18,7 @@ import json
 import tempfile
 from pathlib import Path
 
-from eyesky.config import PipelineConfig
+from eyesky.config import FrontendConfig, PipelineConfig
 from eyesky.pipeline import run_flight
 from eyesky.sim import simulate_flight
 
@@ -29,7 +29,10 @@ def configs() -> dict[str, PipelineConfig]:
     full = PipelineConfig()
     base = dataclasses.replace(
         full,
-        frontend=dataclasses.replace(full.frontend, vo=False, ground=False),
+        frontend=FrontendConfig(
+            vo=dataclasses.replace(full.frontend.vo, enabled=False),
+            ground=dataclasses.replace(full.frontend.ground, enabled=False),
+        ),
         tracker=dataclasses.replace(full.tracker, method="iou"),
         localizer=dataclasses.replace(full.localizer, method="flat"),
     )

@@ -2,14 +2,78 @@
 # A file given to `eyesky run --config FILE` only needs the keys it changes.
 
 frontend:                # images -> camera motion and ground planes (eyesky/frontend/)
-  vo: true               # semi-direct visual odometry (vo.py): relative poses for the estimator
-  vo_max_features: 250   # map points and depth seeds kept at most
-  ground: true           # ground planes under the objects from multi-view depth (ground.py;
-                         #   needs vo): GroundObservation per 12 m ground cell
-  ground_every: 5        # estimate the planes every this many frames (depth is the costly part)
-  ground_window: 30      # frames kept for the multi-view depth (the paper's N)
+  vo:                    # semi-direct visual odometry (vo.py): relative poses for the estimator
+    enabled: true        # run it (false: the estimator bridges frames with telemetry alone)
+    pyramid_levels: 5    # image pyramid levels built (0 = full resolution)
+    align_max_level: 4   # sparse image alignment starts at this (coarsest) level ...
+    align_min_level: 1   # ... and stops at this one (SVO stops at level 2 on 752x480)
+    align_max_iter: 30   # Gauss-Newton iterations per level
+    patch_size: 4        # square patch side for the photometric error [px]
+    huber_k: 1.345       # Huber threshold in robust sigma (MAD) of the photometric residual
+    align_velocity_sigma: 0.005   # motion prior: sigma of the translation's change per frame [m]
+    refine_velocity_sigma: 0.005  # the same prior in pose refinement [m per px]
+    max_features: 250    # map points and depth seeds kept at most
+    grid_cell: 32        # one new corner per free grid cell of this size [px]
+    fast_threshold: 12   # FAST corner threshold [grey levels]
+    lk_window: 15        # Lucas-Kanade window side [px]
+    lk_levels: 2         # LK pyramid levels for feature alignment
+    lk_max_shift: 4.0    # feature alignment may move a feature this far from its prediction [px]
+    reproj_outlier_px: 3.0  # map points further than this after pose refinement are dropped [px]
+    refine_iter: 8       # pose refinement Gauss-Newton iterations
+    px_sigma: 1.0        # pixel noise for covariances and depth filters [px]
+    cov_inflation: 0.15  # covariances x this: LK is ~0.2 px on the simulated flights (calibrated)
+    min_tracked: 25      # fewer inliers than this: tracking lost
+    max_photometric: 40.0  # mean |residual| above this [grey levels]: tracking lost
+    kf_translation_ratio: 0.08  # new keyframe after moving this fraction of the median depth
+    kf_min_tracked: 120  # ... or when fewer map points than this are tracked
+    seed_convergence: 200.0  # a depth seed converges when sigma_rho < rho_range / this (SVO)
+    seed_max_age: 60     # frames a seed may live without converging
+    init_min_disparity: 25.0  # median corner shift to attempt the two-view init [px]
+    init_min_inliers: 60  # essential-matrix inliers the init needs
+    init_max_frames: 90  # restart the initialisation after this many frames
+    init_max_rotation_dev_deg: 3.0  # the two-view rotation must agree with the attitude's [deg]
+    scale_window: 8      # keyframes in the barometric scale check
+    scale_tolerance: 0.005  # rescale when their median scale ratio is off by more
+    scale_gain: 0.0      # fraction of the scale error corrected at once (0: off; over raised
+                         #   terrain the map's ground is not the barometer's zero)
+  ground:                # ground planes under the objects from multi-view depth (ground.py):
+                         #   a GroundObservation per ground cell
+    enabled: true        # run it (needs vo.enabled; false: the take-off ground only)
+    window: 30           # frames kept for the multi-view depth (the paper's N)
+    offsets: [6, 12, 18, 24, 30]  # earlier frames (this many back) each depth is searched in
+    every: 5             # estimate the planes every this many frames (depth is the costly part)
+    grid: [3, 6]         # rows, columns of pixels sampled in each box's ground patch
+    min_patch_px: 4.0    # ground patches thinner than this are skipped [px]
+    cell_m: 12.0         # ground cell (region) side [m]: one plane per cell
+    ransac_threshold: 0.1  # plane inlier distance [m], at least ...
+    ransac_rel_threshold: 0.005  # ... this fraction of the points' median depth
+    max_rel_sigma: 0.04  # depths with sigma_d / d above this are not used
+    max_height_dev_rel: 0.15  # planes whose height differs from the camera's z by more than
+    max_height_dev_m: 2.0     #   max_height_dev_rel * z + max_height_dev_m are rejected
+    ransac_iters: 150    # RANSAC hypotheses per plane
+    min_points: 25       # 3D points a cell needs for a plane
+    min_extent_m: 2.0    # the inliers must spread this far in both directions [m]
+    max_tilt_deg: 35.0   # planes steeper than this (w.r.t. up) are rejected [deg]
+    max_range: 120.0     # footpoints further than this from the camera are ignored [m]
+    sigma_normal_floor: 0.02  # normal noise floor [rad]: the fit's own sigma is ~5x too small
+    sigma_height_floor: 0.3   # height noise floor [m]: with VO poses plane heights are off by
+                              #   0.2-0.8 m, and a too-confident height drags the camera along
+                              #   a slope (benchmarks/frontend.py)
+    seed: 0              # RANSAC random seed
+    depth:               # the multi-view depth of the ground patches (depth.py)
+      patch: 7           # ZNCC patch side [px]
+      n_samples: 64      # inverse-depth samples along the epipolar segment
+      depth_min: 2.0     # depth search range: nearest [m] ...
+      depth_max: 150.0   # ... and farthest [m]
+      zncc_min: 0.7      # a measurement needs at least this ZNCC score
+      min_texture: 2.0   # reference patches with a grey-level std below this are untextured
+      min_parallax_px: 3.0  # frames whose epipolar search segment is shorter are skipped [px]
+      px_sigma: 1.0      # pixel noise of a measurement along the epipolar line [px]
+      converge_ratio: 50.0  # a depth is accepted when sigma_rho < rho_range / this ...
+      min_measurements: 2   # ... and at least this many frames measured it
+      propagation_passes: 2  # PatchMatch-style passes trying the neighbours' depths
 
-tracker:
+tracker:                 # which tracker eyesky run uses, and the IoU tracker (eyesky/tracking/)
   method: tnt            # tnt: the TrackletNet Tracker (eyesky/tracking/tnt.py, settings under
                          #   tnt: below); iou: the first-version IoU tracker (iou.py, these keys)
   iou_threshold: 0.3     # min IoU between a track's predicted box and a detection; the paper
@@ -20,18 +84,20 @@ tracker:
 
 tnt:                     # the TrackletNet Tracker (paper Sec. 3.1): tracklets -> TrackletNet
                          #   connectivity -> clustering; online over a sliding window
-  iou_threshold: 0.3     # tracklets: min motion-compensated IoU between adjacent frames (paper)
-  ambiguity: 0.1         # ... a detection whose two best IoUs are closer than this is not
-                         #   linked (split when in doubt)
-  max_hist_distance: 0.45  # ... nor one whose colour histogram differs more (with images)
-  min_score: 0.1         # detections scoring below this are ignored
-  max_gap: 60            # clustering: tracklets further apart than this [frames] are not joined
-  gate_base: 1.5         # ... nor ones whose motion-compensated boxes are further apart than
-  gate_rate: 0.2         #   gate_base + gate_rate * gap box sizes
-  link_p0: 0.5           # TrackletNet probability at which joining two tracklets is cost-neutral
-  lam: 0.3               # weight of non-consecutive tracklet pairs in a cluster's cost
-  max_passes: 2          # local-search sweeps (merge/split/switch/break) after the chain cover
-  max_per_tracklet: 0    # candidate edges per tracklet (0: all)
+  tracklets:             # stage 1 (tracklets.py): adjacent frames linked, split when in doubt
+    iou_threshold: 0.3   # min motion-compensated IoU between adjacent frames (paper)
+    ambiguity: 0.1       # a detection whose two best IoUs are closer than this is not linked
+    max_hist_distance: 0.45  # ... nor one whose colour histogram differs more (with images)
+    min_score: 0.1       # detections scoring below this are ignored
+  cluster:               # stage 3 (clustering.py): tracklets joined into tracks
+    max_gap: 60          # tracklets further apart than this [frames] are not joined (and
+                         #   interpolate fills gaps up to this)
+    gate_base: 1.5       # ... nor ones whose motion-compensated boxes are further apart than
+    gate_rate: 0.2       #   gate_base + gate_rate * gap box sizes
+    p0: 0.5              # TrackletNet probability at which joining two tracklets is cost-neutral
+    lam: 0.3             # weight of non-consecutive tracklet pairs in a cluster's cost
+    max_passes: 2        # local-search sweeps (merge/split/switch/break) after the chain cover
+    max_per_tracklet: 0  # candidate edges per tracklet (0: all)
   min_length: 5          # tracks with fewer detections are dropped
   min_mean_score: 0.3    # ... and tracks whose mean score is lower
   interpolate: true      # fill a track's gaps (missed detections) by interpolation
@@ -47,7 +113,7 @@ tnt:                     # the TrackletNet Tracker (paper Sec. 3.1): tracklets -
   step: 16               # ... the window is clustered again every this many frames
   weights: null          # TrackletNet weights (a state_dict .pt); null: the shipped ones
 
-localizer:
+localizer:               # how 3D positions are made from the tracks
   method: joint          # joint: the GTSAM factor graph (eyesky/backend/estimator.py): camera,
                          #   ground planes and objects estimated together over a sliding window;
                          #   flat: the paper's Det+Flat_Ground_Asmp back-projection
@@ -113,5 +179,5 @@ estimator:               # the joint estimator (localizer.method: joint)
   covariance_every_s: 0.5  # marginals computed this often [s] (one joint marginal of a frame's
                            #   objects); frames between reuse each object's latest one
 
-output:
+output:                  # the run folder (eyesky/io/outputs.py)
   summary_every: 30      # frames between rewrites of summary.json during a run

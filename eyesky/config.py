@@ -4,6 +4,14 @@
 values of the wrong type with a one-line :class:`ConfigError` naming the file, the key and what
 was expected.  The same loader reads ``flight.yaml`` (:mod:`eyesky.io.flight`) and
 ``configs/*.yaml`` (the pipeline config below).
+
+One rule for the pipeline config: each component owns its frozen config, in its package's
+dependency-free ``config.py`` (:mod:`eyesky.frontend.config`, :mod:`eyesky.tracking.config`,
+:mod:`eyesky.backend.config`), and :class:`PipelineConfig` composes them by nesting, so a YAML
+key is the path to the field: ``frontend.vo.max_features`` is
+``PipelineConfig().frontend.vo.max_features``.  This module holds the loader, the run-level
+choices (:class:`LocalizerConfig`, :class:`OutputConfig`) and the composition; it imports no
+component code.  ``configs/default.yaml`` documents every key with its default (tested).
 """
 
 from __future__ import annotations
@@ -14,15 +22,34 @@ import typing
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, TypeVar, get_args, get_origin, get_type_hints
+from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
 import yaml
 
+from eyesky.backend.config import EstimatorConfig
 from eyesky.errors import ConfigError
+from eyesky.frontend.config import DepthConfig, FrontendConfig, GroundConfig, VoConfig
+from eyesky.tracking.config import ClusterConfig, TntConfig, TrackerConfig, TrackletConfig
 
-if TYPE_CHECKING:
-    from eyesky.tracking.clustering import ClusterConfig
-    from eyesky.tracking.tracklets import TrackletConfig
+__all__ = [
+    "ClusterConfig",
+    "DepthConfig",
+    "EstimatorConfig",
+    "FrontendConfig",
+    "GroundConfig",
+    "LocalizerConfig",
+    "OutputConfig",
+    "PipelineConfig",
+    "TntConfig",
+    "TrackerConfig",
+    "TrackletConfig",
+    "VoConfig",
+    "default_config_path",
+    "from_dict",
+    "load_config",
+    "load_yaml",
+    "to_dict",
+]
 
 T = TypeVar("T")
 
@@ -157,94 +184,6 @@ def load_yaml(path: str | Path) -> Any:
 
 
 @dataclass(frozen=True)
-class TrackerConfig:
-    """Which tracker ``eyesky run`` uses (``tnt``: :class:`TntConfig`), and the settings of the
-    IoU tracker (:mod:`eyesky.tracking.iou`)."""
-
-    method: Literal["tnt", "iou"] = "tnt"
-    iou_threshold: float = 0.3
-    max_age: int = 15
-    min_hits: int = 3
-    min_score: float = 0.1
-
-
-@dataclass(frozen=True)
-class TntConfig:
-    """TNT's settings.  Defaults: the paper's where it gives one (IoU 0.3, Eq. 12 at 0.2);
-    ``link_p0``, ``gate_*`` and ``max_passes`` checked on MDMT training sequences (26-2, 48-2,
-    52-1, 61-2, 71-1), ``max_gap`` on the simulated flights' 1.5 s occlusions; the appearance
-    weights are a guess, not tuned (MDMT has no images).
-
-    Tracklets: ``iou_threshold`` (paper 0.3), ``ambiguity``, ``max_hist_distance``,
-    ``min_score`` (see :class:`TrackletConfig`).  Edges: ``max_gap`` [frames], ``gate_base``,
-    ``gate_rate`` (see :class:`ClusterConfig`), ``link_p0`` (TrackletNet probability at which
-    an edge is cost-neutral), ``lam`` (weight of non-consecutive pairs in a cluster),
-    ``max_passes`` (local-search sweeps; 0: the exact chain cover alone),
-    ``max_per_tracklet`` (edges per tracklet, see :class:`ClusterConfig`).
-    Tracks: ``min_length`` (detections; fewer: dropped), ``min_mean_score`` (lower: dropped),
-    ``interpolate`` (fill gaps), ``low_score`` / ``smooth_k`` (Eq. 12).  Cues:
-    ``appearance_weight``, ``appearance_ref``, ``world_max_speed`` [m/s], ``fps``,
-    ``world_penalty``.  Online: ``window``, ``lag``, ``step`` [frames].  ``weights``:
-    TrackletNet state_dict (None: the shipped one).
-    """
-
-    iou_threshold: float = 0.3
-    ambiguity: float = 0.1
-    max_hist_distance: float = 0.45
-    min_score: float = 0.1
-    max_gap: int = 60
-    gate_base: float = 1.5
-    gate_rate: float = 0.2
-    link_p0: float = 0.5
-    lam: float = 0.3
-    max_passes: int = 2
-    max_per_tracklet: int = 0
-    min_length: int = 5
-    min_mean_score: float = 0.3
-    interpolate: bool = True
-    low_score: float = 0.2
-    smooth_k: int = 5
-    appearance_weight: float = 4.0
-    appearance_ref: float = 0.3
-    world_max_speed: float = 15.0
-    fps: float = 30.0
-    world_penalty: float = 20.0
-    window: int = 96
-    lag: int = 32
-    step: int = 16
-    weights: str | None = None
-
-    def __post_init__(self) -> None:
-        if self.lag < 0 or self.step < 1 or self.lag + self.step > self.window:
-            raise ValueError(
-                f"TntConfig needs lag >= 0, step >= 1, lag + step <= window; got lag={self.lag}, "
-                f"step={self.step}, window={self.window}"
-            )
-
-    @property
-    def tracklets(self) -> TrackletConfig:
-        from eyesky.tracking.tracklets import TrackletConfig
-
-        return TrackletConfig(
-            self.iou_threshold, self.ambiguity, self.max_hist_distance, self.min_score
-        )
-
-    @property
-    def cluster(self) -> ClusterConfig:
-        from eyesky.tracking.clustering import ClusterConfig
-
-        return ClusterConfig(
-            self.max_gap,
-            self.gate_base,
-            self.gate_rate,
-            self.link_p0,
-            self.lam,
-            self.max_passes,
-            self.max_per_tracklet,
-        )
-
-
-@dataclass(frozen=True)
 class LocalizerConfig:
     """How 3D positions are made: ``joint`` (the factor graph, :mod:`eyesky.backend`) or
     ``flat`` (the paper's ``Det+Flat_Ground_Asmp`` back-projection,
@@ -257,79 +196,16 @@ class LocalizerConfig:
 
 
 @dataclass(frozen=True)
-class EstimatorConfig:
-    """The joint estimator (:mod:`eyesky.backend.estimator`): noise models and the window."""
-
-    lag_s: float = 3.0
-    marginalize_every_s: float = 1.0
-    keyframe_interval_s: float = 0.1
-    sigma_baro: float = 0.2
-    sigma_baro_bias: float = 0.3
-    baro_bias_rate: float = 0.05
-    sigma_tilt_deg: float = 0.5
-    sigma_yaw_deg: float = 5.0
-    gps_sigma_horizontal: float = 2.5
-    gps_sigma_vertical: float = 5.0
-    telemetry_delta_rot: float = 0.01
-    telemetry_delta_trans: float = 0.1
-    telemetry_delta_vertical: float = 0.3
-    vo_gate_m: float = 1.0
-    vo_gate_rel: float = 0.5
-    vo_gate_deg: float = 3.0
-    drone_max_speed: float = 15.0
-    drone_max_turn_rate: float = 1.5
-    footpoint_sigma_px: float = 2.0
-    footpoint_sigma_box: float = 0.03
-    footpoint_robust_k: float = 2.0
-    on_ground_sigma: float = 0.1
-    ground_sigma_normal: float = 0.02
-    ground_sigma_height: float = 0.1
-    ground_robust_k: float = 2.0
-    ground_max_tilt_deg: float = 20.0
-    ground_gate_deg: float = 5.0
-    ground_gate_m: float = 0.5
-    ground_gate_rel: float = 0.03
-    gauge_sigma_heading: float = 0.01
-    gauge_sigma_along: float = 0.1
-    home_ground_sigma_tilt_deg: float = 0.05
-    home_ground_sigma_height: float = 0.05
-    birth_velocity_sigma: float = 5.0
-    max_link_gap_s: float = 2.0
-    vertical_q: float = 1.0
-    link_gate_m: float = 2.0
-    link_gate_range: float = 0.05
-    relinearize_threshold: float = 0.1
-    relinearize_skip: int = 1
-    partial_relinearization: bool = True
-    factorization: Literal["QR", "CHOLESKY"] = "CHOLESKY"
-    reuse_factor_slots: bool = True
-    covariances: bool = True
-    covariance_every_s: float = 0.5
-
-
-@dataclass(frozen=True)
 class OutputConfig:
+    """The run folder's writers (:mod:`eyesky.io.outputs`)."""
+
     summary_every: int = 30
 
 
 @dataclass(frozen=True)
-class FrontendConfig:
-    """The image frontend (:mod:`eyesky.frontend`): visual odometry and ground planes.
-
-    The few settings a user tunes; the rest are the modules' own defaults
-    (:class:`eyesky.frontend.vo.VoConfig`, :class:`eyesky.frontend.ground.GroundConfig`).
-    """
-
-    vo: bool = True
-    vo_max_features: int = 250
-    ground: bool = True
-    ground_every: int = 5
-    ground_window: int = 30
-
-
-@dataclass(frozen=True)
 class PipelineConfig:
-    """Everything ``eyesky run`` needs beyond the flight itself."""
+    """Everything ``eyesky run`` needs beyond the flight itself: the components' configs
+    nested, one key path per field (``configs/default.yaml``)."""
 
     frontend: FrontendConfig = field(default_factory=FrontendConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)

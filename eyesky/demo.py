@@ -41,7 +41,7 @@ def run_demo(
     what = (
         {"tnt": "TNT", "iou": "IoU"}[config.tracker.method]
         + " tracker, "
-        + ("VO + ground planes + " if config.frontend.vo else "")
+        + ("VO + ground planes + " if config.frontend.vo.enabled else "")
         + ("joint estimator" if config.localizer.method == "joint" else "flat ground")
     )
     text = report.to_markdown(f"demo ({scene}, seed {seed}, {what})")

@@ -28,7 +28,6 @@ from eyesky import __version__
 from eyesky.backend.localizers import Localizer, make_localizer
 from eyesky.config import PipelineConfig, to_dict
 from eyesky.errors import EyeskyError
-from eyesky.frontend.ground import GroundConfig
 from eyesky.frontend.stage import FrameContext, Frontend
 from eyesky.io.flight import Flight, FrameTelemetry, frame_telemetry, load_flight
 from eyesky.io.outputs import (
@@ -216,7 +215,7 @@ class RunState:
 
     def write_progress(self) -> None:
         planes, times = self.writer.ground_planes, self.telemetry.times
-        loc, cell_m = self.config.localizer, GroundConfig().cell_m
+        loc, cell_m = self.config.localizer, self.config.frontend.ground.cell_m
         self.writer.ground(
             ground_map(planes, times, cell_m, loc.ground_height, flat=loc.method == "flat")
         )

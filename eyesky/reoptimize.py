@@ -19,7 +19,6 @@ from eyesky import __version__
 from eyesky.backend.estimator import batch_estimate
 from eyesky.config import PipelineConfig, to_dict
 from eyesky.errors import EyeskyError
-from eyesky.frontend.ground import GroundConfig
 from eyesky.io.outputs import RunResult, RunWriter, ground_map, read_measurements, read_summary
 from eyesky.records import FrameMeasurements, GeoPoint
 
@@ -50,7 +49,7 @@ def reoptimize(
         for m, fe in zip(frames, finals, strict=True):
             writer.measurement(m)
             writer.estimate(fe, home)
-        loc, cell_m = config.localizer, GroundConfig().cell_m
+        loc, cell_m = config.localizer, config.frontend.ground.cell_m
         writer.ground(ground_map(writer.ground_planes, times, cell_m, loc.ground_height))
         total = time.perf_counter() - tic
         minutes = (times[-1] - times[0]) / 60.0 if len(times) > 1 else 0.0

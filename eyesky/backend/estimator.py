@@ -32,9 +32,9 @@ import gtsam
 import numpy as np
 
 from eyesky import factors
+from eyesky.backend.config import EstimatorConfig
 from eyesky.backend.keyframes import Keyframer, interpolate_pose
 from eyesky.backend.keys import B, G, P, Q, V, X
-from eyesky.config import EstimatorConfig
 from eyesky.records import (
     Array,
     Camera,

@@ -26,26 +26,10 @@ import numpy as np
 from eyesky.frontend._depthfilter import Seeds, inverse_depth_tau2
 from eyesky.frontend._geometry import inv_T, transform
 from eyesky.frontend._image import patch_offsets, sample
+from eyesky.frontend.config import DepthConfig
 from eyesky.records import Array, Camera
 
 __all__ = ["DepthConfig", "DepthResult", "epipolar_search", "patch_depths", "zncc"]
-
-
-@dataclass(frozen=True)
-class DepthConfig:
-    """Depth search settings."""
-
-    patch: int = 7  # ZNCC patch side [px]
-    n_samples: int = 64  # inverse-depth samples along the epipolar segment
-    depth_min: float = 2.0  # search range [m]
-    depth_max: float = 150.0
-    zncc_min: float = 0.7  # a measurement needs at least this score
-    min_texture: float = 2.0  # reference patches with a grey-level std below this are untextured
-    min_parallax_px: float = 3.0  # frames whose search segment is shorter are skipped
-    px_sigma: float = 1.0  # pixel noise of a measurement along the epipolar line [px]
-    converge_ratio: float = 50.0  # a depth is accepted when σ_ρ < ρ_range / this ...
-    min_measurements: int = 2  # ... and at least this many frames measured it
-    propagation_passes: int = 2
 
 
 @dataclass(frozen=True)

@@ -22,13 +22,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from eyesky.frontend._geometry import inv_T, transform
 from eyesky.frontend._plane import fit_plane
-from eyesky.frontend.depth import DepthConfig, patch_depths
+from eyesky.frontend.config import GroundConfig
+from eyesky.frontend.depth import patch_depths
 from eyesky.frontend.vo import to_gray
 from eyesky.records import Array, Boxes, Camera, GroundObservation
 from eyesky.regions import cell_extent, region_cell, region_of
@@ -42,37 +43,6 @@ __all__ = [
     "region_cell",
     "region_of",
 ]
-
-
-@dataclass(frozen=True)
-class GroundConfig:
-    """Ground-plane estimation settings."""
-
-    window: int = 30  # frames kept for depth (the paper's N)
-    offsets: tuple[int, ...] = (6, 12, 18, 24, 30)  # earlier frames each depth is searched in
-    every: int = 5  # estimate planes every this many frames (depth is the costly part)
-    grid: tuple[int, int] = (3, 6)  # rows, columns of pixels sampled in each ground patch
-    min_patch_px: float = 4.0  # patches thinner than this [px] are skipped
-    cell_m: float = 12.0  # region cell side [m]
-    ransac_threshold: float = 0.10  # plane inlier distance [m], at least ...
-    ransac_rel_threshold: float = 0.005  # ... this fraction of the points' median depth
-    max_rel_sigma: float = 0.04  # depths with σ_d / d above this are not used
-    max_height_dev_rel: float = 0.15  # planes whose height differs from the camera's z by
-    max_height_dev_m: float = 2.0  # more than rel · z + m are rejected
-    ransac_iters: int = 150
-    min_points: int = 25  # points a region needs for a plane
-    min_extent_m: float = 2.0  # the inliers must spread this far (both directions) [m]
-    max_tilt_deg: float = 35.0  # planes steeper than this (w.r.t. up) are rejected
-    max_range: float = 120.0  # footpoints further than this [m] are ignored
-    sigma_normal_floor: float = 0.02  # covariance floors [rad], [m]: the fit's own σ is ~5×
-    # too small (neighbouring depths share errors), these match the simulated errors
-    # Height: the fit's scatter says centimetres, but with VO poses the plane heights are off
-    # by 0.2-0.8 m (median; benchmarks/frontend.py), and a too-confident height drags the
-    # camera sideways along a slope (sin(slope) m of height per metre): on six simulated
-    # flights 0.3 m lowered the camera and object errors of every one (issue 3/4 notes).
-    sigma_height_floor: float = 0.3
-    seed: int = 0
-    depth: DepthConfig = field(default_factory=DepthConfig)
 
 
 def ground_patch_pixels(ltwh: Array, grid: tuple[int, int], width: int, height: int) -> Array:

@@ -2,7 +2,9 @@
 
 Per frame, :meth:`Frontend.track` runs the semi-direct VO (:mod:`eyesky.frontend.vo`) and
 :meth:`Frontend.ground` the multi-view ground planes under the frame's detections
-(:mod:`eyesky.frontend.ground`); both are optional (``frontend.vo`` / ``frontend.ground``).
+(:mod:`eyesky.frontend.ground`); both are optional (``frontend.vo.enabled`` /
+``frontend.ground.enabled``; the ground needs the VO's poses), and each takes its own nested
+config (``frontend.vo``, ``frontend.ground``) as it is.
 The result, a :class:`FrameContext`, waits until the tracker has made the frame's tracks final;
 :meth:`Frontend.measure` then turns it and the tracks into the frame's
 :class:`~eyesky.records.FrameMeasurements` for the localiser.
@@ -19,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eyesky.config import FrontendConfig
-from eyesky.frontend.ground import GroundConfig, GroundEstimator
-from eyesky.frontend.vo import VisualOdometry, VoConfig
+from eyesky.frontend.config import FrontendConfig
+from eyesky.frontend.ground import GroundEstimator
+from eyesky.frontend.vo import VisualOdometry
 from eyesky.io.flight import FrameTelemetry
 from eyesky.records import (
     Array,
@@ -65,14 +67,10 @@ class Frontend:
         self.ground_estimator: GroundEstimator | None = None
         self.lost = 0
         self._offset: Array | None = None
-        if config.vo:
-            vo_config = dataclasses.replace(VoConfig(), max_features=config.vo_max_features)
-            self.vo = VisualOdometry(camera, vo_config)
-            if config.ground:
-                ground_config = dataclasses.replace(
-                    GroundConfig(), every=config.ground_every, window=config.ground_window
-                )
-                self.ground_estimator = GroundEstimator(camera, ground_config)
+        if config.vo.enabled:
+            self.vo = VisualOdometry(camera, config.vo)
+            if config.ground.enabled:
+                self.ground_estimator = GroundEstimator(camera, config.ground)
 
     @property
     def components(self) -> tuple[str | None, str | None]:
@@ -107,8 +105,9 @@ class Frontend:
         return FrameContext(frame, state, vf.relative, pose)
 
     def ground(self, ctx: FrameContext, image: np.ndarray, boxes: Boxes) -> FrameContext:
-        """``ctx`` with the ground-plane observations under ``boxes`` (every ``ground_every``
-        frames; the detections, as the frame's tracks may come frames later)."""
+        """``ctx`` with the ground-plane observations under ``boxes`` (every
+        ``frontend.ground.every`` frames; the detections, as the frame's tracks may come frames
+        later)."""
         if self.ground_estimator is None:
             return ctx
         obs = self.ground_estimator.observe(image, ctx.vo_pose, boxes)[0]

@@ -64,6 +64,7 @@ from eyesky.frontend._geometry import (
 )
 from eyesky.frontend._image import patch_offsets, sample
 from eyesky.frontend._plane import fit_plane
+from eyesky.frontend.config import VoConfig
 from eyesky.records import Array, Camera, RelativePose
 
 logger = logging.getLogger(__name__)
@@ -80,46 +81,6 @@ __all__ = [
     "sparse_image_alignment",
     "to_gray",
 ]
-
-
-@dataclass(frozen=True)
-class VoConfig:
-    """Visual odometry settings (pixels at full resolution unless stated)."""
-
-    pyramid_levels: int = 5  # levels built (0 = full resolution)
-    align_max_level: int = 4  # sparse image alignment starts here (coarsest) ...
-    align_min_level: int = 1  # ... and stops here (SVO stops at level 2 on 752×480)
-    align_max_iter: int = 30  # Gauss–Newton iterations per level
-    patch_size: int = 4  # square patch side for the photometric error [px]
-    huber_k: float = 1.345  # Huber threshold in robust σ (MAD) of the photometric residual
-    align_velocity_sigma: float = 0.005  # σ of the translation's change per frame [m] (prior)
-    refine_velocity_sigma: float = 0.005  # the same prior in pose refinement [m per px]
-    max_features: int = 250  # map points + seeds kept at most
-    grid_cell: int = 32  # one new corner per free cell of this size [px]
-    fast_threshold: int = 12  # cv2.FastFeatureDetector threshold [grey levels]
-    lk_window: int = 15  # Lucas–Kanade window side [px]
-    lk_levels: int = 2  # LK pyramid levels for feature alignment
-    lk_max_shift: float = 4.0  # feature alignment may move a feature this far from its prediction
-    reproj_outlier_px: float = 3.0  # map points further than this after refinement are dropped
-    refine_iter: int = 8  # pose refinement Gauss–Newton iterations
-    px_sigma: float = 1.0  # pixel noise for covariances and depth filters [px]
-    cov_inflation: float = 0.15  # × this: LK is ~0.2 px on the simulated flights (calibrated)
-    min_tracked: int = 25  # fewer inliers than this: tracking lost
-    max_photometric: float = 40.0  # mean |residual| [grey levels] above this: tracking lost
-    kf_translation_ratio: float = 0.08  # new keyframe after this fraction of the median depth
-    kf_min_tracked: int = 120  # new keyframe when fewer map points are tracked
-    seed_convergence: float = 200.0  # seed converged when σ_ρ < ρ_range / this (SVO)
-    seed_max_age: int = 60  # frames a seed may live without converging
-    init_min_disparity: float = 25.0  # median corner shift to attempt two-view init [px]
-    init_min_inliers: int = 60  # essential-matrix inliers needed
-    init_max_frames: int = 90  # restart initialisation after this many frames
-    init_max_rotation_dev_deg: float = 3.0  # two-view rotation must agree with the attitude's
-    scale_window: int = 8  # keyframes in the barometric scale check
-    scale_tolerance: float = 0.005  # rescale when the median ratio is off by more
-    # Fraction of the scale error corrected at once; 0 = off (default): over raised terrain
-    # (the grass scene's plateau) the map's ground is not the barometer's zero and the
-    # correction drove the scale 14 % off, where the initial estimate was 2 % off.
-    scale_gain: float = 0.0
 
 
 class VoStatus(StrEnum):

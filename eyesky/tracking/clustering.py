@@ -29,34 +29,15 @@ Two tracklets that overlap in time are never in one cluster: such a cluster cost
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from eyesky.records import Array, IntArray
+from eyesky.tracking.config import ClusterConfig
 from eyesky.tracking.tracklets import TrackletView
 
 INF = float("inf")
-
-
-@dataclass(frozen=True)
-class ClusterConfig:
-    """``max_gap``: frames between A's end and B's start for an edge.  ``gate_base``,
-    ``gate_rate``: B's first centre within ``S (gate_base + gate_rate * gap)`` of A's last
-    centre, or of it moved across the gap at A's end velocity, or at B's start velocity
-    (S: mean box height).  ``p0``: the probability at which an edge is cost-neutral.
-    ``lam``: weight of non-consecutive pairs.  ``max_passes``: local-search sweeps.
-    ``max_per_tracklet``: an edge is kept only if it is among the ``max_per_tracklet``
-    best-gated successors of A or predecessors of B (0: all)."""
-
-    max_gap: int = 60
-    gate_base: float = 1.5
-    gate_rate: float = 0.2
-    p0: float = 0.5
-    lam: float = 0.3
-    max_passes: int = 2
-    max_per_tracklet: int = 0
 
 
 def candidate_pairs(views: Sequence[TrackletView], config: ClusterConfig | None = None) -> IntArray:

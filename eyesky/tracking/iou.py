@@ -16,8 +16,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import linear_sum_assignment
 
-from eyesky.config import TrackerConfig
 from eyesky.records import Array, Boxes
+from eyesky.tracking.config import TrackerConfig
 
 
 def iou_matrix(a: ArrayLike, b: ArrayLike) -> Array:

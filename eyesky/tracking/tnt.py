@@ -42,13 +42,13 @@ from pathlib import Path
 
 import numpy as np
 
-from eyesky.config import TntConfig
 from eyesky.records import Array, Boxes, IntArray
 from eyesky.tracking.clustering import (
     candidate_pairs,
     cluster_tracklets,
     edge_costs,
 )
+from eyesky.tracking.config import TntConfig
 from eyesky.tracking.tracklets import (
     HIST_BINS,
     WINDOW,
@@ -134,7 +134,7 @@ def _cluster(
             for q, p_q in zip(todo, new, strict=True):
                 cache[keys[q]] = float(p_q)
         prob = np.array([cache[key] for key in keys], dtype=float)
-    cost = edge_costs(prob, cfg.link_p0)
+    cost = edge_costs(prob, cfg.cluster.p0)
     if len(pairs) and tl.appearance is not None:
         mean_h = np.array([tl.appearance[m].mean(axis=0) for m in members])
         has = mean_h.sum(axis=1) > 0
@@ -208,7 +208,7 @@ def _track_boxes(
         f_all, b_all, s_all, w_all = [fr], [boxes], [score], [tl.dets.world[rows]]
         if cfg.interpolate and len(rows) > 1:
             stab = tl.stab_ltwh[rows]
-            for q in np.flatnonzero((np.diff(fr) > 1) & (np.diff(fr) <= cfg.max_gap + 1)):
+            for q in np.flatnonzero((np.diff(fr) > 1) & (np.diff(fr) <= cfg.cluster.max_gap + 1)):
                 gap = np.arange(fr[q] + 1, fr[q + 1])
                 a = (gap - fr[q]) / (fr[q + 1] - fr[q])
                 sb = (1 - a)[:, None] * stab[q] + a[:, None] * stab[q + 1]
@@ -302,7 +302,7 @@ class TntTracker:
         cfg = self.config
         self._k += 1
         k = self._k
-        fb = frame_boxes.select(frame_boxes.score >= cfg.min_score)
+        fb = frame_boxes.select(frame_boxes.score >= cfg.tracklets.min_score)
         boxes = Boxes.from_arrays(
             frame=np.full(len(fb), k),
             ltwh=fb.ltwh,

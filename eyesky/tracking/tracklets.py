@@ -31,6 +31,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from eyesky.records import Array, Boxes, IntArray
+from eyesky.tracking.config import TrackletConfig
 from eyesky.tracking.iou import iou_matrix
 
 log = logging.getLogger(__name__)
@@ -41,23 +42,6 @@ FrameReader = Callable[[int], np.ndarray] | Any
 HIST_BINS = (8, 4)  # hue x saturation bins of the crop's colour histogram
 WINDOW = 64  # TrackletNet's time window [frames]
 CHANNELS = 6  # TrackletNet's input channels (x, y, w, h, mask A, mask B)
-
-
-@dataclass(frozen=True)
-class TrackletConfig:
-    """Tracklet linking (conservative: split when in doubt).
-
-    ``iou_threshold``: least motion-compensated IoU to link (paper: 0.3).  ``ambiguity``: a
-    link is refused when another candidate's IoU is above the threshold and within this much
-    of the best.  ``max_hist_distance``: largest Bhattacharyya distance between the crop's
-    colour histogram and the tracklet's running histogram (images only).  ``min_score``:
-    detections below it are dropped.
-    """
-
-    iou_threshold: float = 0.3
-    ambiguity: float = 0.1
-    max_hist_distance: float = 0.45
-    min_score: float = 0.1
 
 
 @dataclass(frozen=True)

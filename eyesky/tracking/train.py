@@ -29,12 +29,12 @@ from torch import nn
 
 from eyesky.io.detections import read_ground_truth
 from eyesky.records import Array, Boxes, IntArray
-from eyesky.tracking.clustering import ClusterConfig, candidate_pairs
+from eyesky.tracking.clustering import candidate_pairs
+from eyesky.tracking.config import ClusterConfig, TrackletConfig
 from eyesky.tracking.faults import DetectorFaults, detections_from_ground_truth
 from eyesky.tracking.iou import iou_matrix
 from eyesky.tracking.trackletnet import WEIGHTS, TrackletNet
 from eyesky.tracking.tracklets import (
-    TrackletConfig,
     build_tracklets,
     pair_feature_stack,
     tracklet_views,

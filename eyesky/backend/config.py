@@ -1,0 +1,63 @@
+"""The joint estimator's settings (``estimator:`` in ``configs/default.yaml``).
+
+Dependency-free on purpose (no gtsam): :mod:`eyesky.config` composes it into the pipeline
+config without importing the backend, and :mod:`eyesky.backend.estimator` imports it from here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+__all__ = ["EstimatorConfig"]
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """The joint estimator (:mod:`eyesky.backend.estimator`): noise models and the window."""
+
+    lag_s: float = 3.0
+    marginalize_every_s: float = 1.0
+    keyframe_interval_s: float = 0.1
+    sigma_baro: float = 0.2
+    sigma_baro_bias: float = 0.3
+    baro_bias_rate: float = 0.05
+    sigma_tilt_deg: float = 0.5
+    sigma_yaw_deg: float = 5.0
+    gps_sigma_horizontal: float = 2.5
+    gps_sigma_vertical: float = 5.0
+    telemetry_delta_rot: float = 0.01
+    telemetry_delta_trans: float = 0.1
+    telemetry_delta_vertical: float = 0.3
+    vo_gate_m: float = 1.0
+    vo_gate_rel: float = 0.5
+    vo_gate_deg: float = 3.0
+    drone_max_speed: float = 15.0
+    drone_max_turn_rate: float = 1.5
+    footpoint_sigma_px: float = 2.0
+    footpoint_sigma_box: float = 0.03
+    footpoint_robust_k: float = 2.0
+    on_ground_sigma: float = 0.1
+    ground_sigma_normal: float = 0.02
+    ground_sigma_height: float = 0.1
+    ground_robust_k: float = 2.0
+    ground_max_tilt_deg: float = 20.0
+    ground_gate_deg: float = 5.0
+    ground_gate_m: float = 0.5
+    ground_gate_rel: float = 0.03
+    gauge_sigma_heading: float = 0.01
+    gauge_sigma_along: float = 0.1
+    home_ground_sigma_tilt_deg: float = 0.05
+    home_ground_sigma_height: float = 0.05
+    birth_velocity_sigma: float = 5.0
+    max_link_gap_s: float = 2.0
+    vertical_q: float = 1.0
+    link_gate_m: float = 2.0
+    link_gate_range: float = 0.05
+    relinearize_threshold: float = 0.1
+    relinearize_skip: int = 1
+    partial_relinearization: bool = True
+    factorization: Literal["QR", "CHOLESKY"] = "CHOLESKY"
+    reuse_factor_slots: bool = True
+    covariances: bool = True
+    covariance_every_s: float = 0.5

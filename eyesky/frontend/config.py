@@ -1,0 +1,113 @@
+"""The image frontend's settings: one frozen dataclass per component, nested in
+:class:`FrontendConfig` (``frontend:`` in ``configs/default.yaml``).
+
+Dependency-free on purpose (no numpy, cv2): :mod:`eyesky.config` composes these into the
+pipeline config without importing the image code, and :mod:`eyesky.frontend.vo`,
+:mod:`~eyesky.frontend.depth` and :mod:`~eyesky.frontend.ground` import their config from here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["DepthConfig", "FrontendConfig", "GroundConfig", "VoConfig"]
+
+
+@dataclass(frozen=True)
+class VoConfig:
+    """Visual odometry settings (:mod:`eyesky.frontend.vo`; pixels at full resolution unless
+    stated).  ``enabled``: ``eyesky run`` runs the VO (the odometry itself ignores it)."""
+
+    enabled: bool = True
+    pyramid_levels: int = 5  # levels built (0 = full resolution)
+    align_max_level: int = 4  # sparse image alignment starts here (coarsest) ...
+    align_min_level: int = 1  # ... and stops here (SVO stops at level 2 on 752×480)
+    align_max_iter: int = 30  # Gauss–Newton iterations per level
+    patch_size: int = 4  # square patch side for the photometric error [px]
+    huber_k: float = 1.345  # Huber threshold in robust σ (MAD) of the photometric residual
+    align_velocity_sigma: float = 0.005  # σ of the translation's change per frame [m] (prior)
+    refine_velocity_sigma: float = 0.005  # the same prior in pose refinement [m per px]
+    max_features: int = 250  # map points + seeds kept at most
+    grid_cell: int = 32  # one new corner per free cell of this size [px]
+    fast_threshold: int = 12  # cv2.FastFeatureDetector threshold [grey levels]
+    lk_window: int = 15  # Lucas–Kanade window side [px]
+    lk_levels: int = 2  # LK pyramid levels for feature alignment
+    lk_max_shift: float = 4.0  # feature alignment may move a feature this far from its prediction
+    reproj_outlier_px: float = 3.0  # map points further than this after refinement are dropped
+    refine_iter: int = 8  # pose refinement Gauss–Newton iterations
+    px_sigma: float = 1.0  # pixel noise for covariances and depth filters [px]
+    cov_inflation: float = 0.15  # × this: LK is ~0.2 px on the simulated flights (calibrated)
+    min_tracked: int = 25  # fewer inliers than this: tracking lost
+    max_photometric: float = 40.0  # mean |residual| [grey levels] above this: tracking lost
+    kf_translation_ratio: float = 0.08  # new keyframe after this fraction of the median depth
+    kf_min_tracked: int = 120  # new keyframe when fewer map points are tracked
+    seed_convergence: float = 200.0  # seed converged when σ_ρ < ρ_range / this (SVO)
+    seed_max_age: int = 60  # frames a seed may live without converging
+    init_min_disparity: float = 25.0  # median corner shift to attempt two-view init [px]
+    init_min_inliers: int = 60  # essential-matrix inliers needed
+    init_max_frames: int = 90  # restart initialisation after this many frames
+    init_max_rotation_dev_deg: float = 3.0  # two-view rotation must agree with the attitude's
+    scale_window: int = 8  # keyframes in the barometric scale check
+    scale_tolerance: float = 0.005  # rescale when the median ratio is off by more
+    # Fraction of the scale error corrected at once; 0 = off (default): over raised terrain
+    # (the grass scene's plateau) the map's ground is not the barometer's zero and the
+    # correction drove the scale 14 % off, where the initial estimate was 2 % off.
+    scale_gain: float = 0.0
+
+
+@dataclass(frozen=True)
+class DepthConfig:
+    """Depth search settings (:mod:`eyesky.frontend.depth`)."""
+
+    patch: int = 7  # ZNCC patch side [px]
+    n_samples: int = 64  # inverse-depth samples along the epipolar segment
+    depth_min: float = 2.0  # search range [m]
+    depth_max: float = 150.0
+    zncc_min: float = 0.7  # a measurement needs at least this score
+    min_texture: float = 2.0  # reference patches with a grey-level std below this are untextured
+    min_parallax_px: float = 3.0  # frames whose search segment is shorter are skipped
+    px_sigma: float = 1.0  # pixel noise of a measurement along the epipolar line [px]
+    converge_ratio: float = 50.0  # a depth is accepted when σ_ρ < ρ_range / this ...
+    min_measurements: int = 2  # ... and at least this many frames measured it
+    propagation_passes: int = 2
+
+
+@dataclass(frozen=True)
+class GroundConfig:
+    """Ground-plane estimation settings (:mod:`eyesky.frontend.ground`).  ``enabled``:
+    ``eyesky run`` estimates ground planes (needs the VO; the estimator ignores it)."""
+
+    enabled: bool = True
+    window: int = 30  # frames kept for depth (the paper's N)
+    offsets: tuple[int, ...] = (6, 12, 18, 24, 30)  # earlier frames each depth is searched in
+    every: int = 5  # estimate planes every this many frames (depth is the costly part)
+    grid: tuple[int, int] = (3, 6)  # rows, columns of pixels sampled in each ground patch
+    min_patch_px: float = 4.0  # patches thinner than this [px] are skipped
+    cell_m: float = 12.0  # region cell side [m]
+    ransac_threshold: float = 0.10  # plane inlier distance [m], at least ...
+    ransac_rel_threshold: float = 0.005  # ... this fraction of the points' median depth
+    max_rel_sigma: float = 0.04  # depths with σ_d / d above this are not used
+    max_height_dev_rel: float = 0.15  # planes whose height differs from the camera's z by
+    max_height_dev_m: float = 2.0  # more than rel · z + m are rejected
+    ransac_iters: int = 150
+    min_points: int = 25  # points a region needs for a plane
+    min_extent_m: float = 2.0  # the inliers must spread this far (both directions) [m]
+    max_tilt_deg: float = 35.0  # planes steeper than this (w.r.t. up) are rejected
+    max_range: float = 120.0  # footpoints further than this [m] are ignored
+    sigma_normal_floor: float = 0.02  # covariance floors [rad], [m]: the fit's own σ is ~5×
+    # too small (neighbouring depths share errors), these match the simulated errors
+    # Height: the fit's scatter says centimetres, but with VO poses the plane heights are off
+    # by 0.2-0.8 m (median; benchmarks/frontend.py), and a too-confident height drags the
+    # camera sideways along a slope (sin(slope) m of height per metre): on six simulated
+    # flights 0.3 m lowered the camera and object errors of every one (issue 3/4 notes).
+    sigma_height_floor: float = 0.3
+    seed: int = 0
+    depth: DepthConfig = field(default_factory=DepthConfig)
+
+
+@dataclass(frozen=True)
+class FrontendConfig:
+    """The image frontend (:mod:`eyesky.frontend`): visual odometry and ground planes."""
+
+    vo: VoConfig = field(default_factory=VoConfig)
+    ground: GroundConfig = field(default_factory=GroundConfig)
