@@ -9,4 +9,5 @@ iSAM2 smoother or the batch solve over the whole flight).
 The joint estimator (:mod:`~eyesky.backend.estimator`) builds one GTSAM factor graph over the
 camera, the ground regions and the objects from the factors in :mod:`factors`; keys in
 :mod:`~eyesky.backend.keys`, keyframes and interpolation in :mod:`~eyesky.backend.keyframes`.
+Settings: :mod:`~eyesky.backend.config` (``estimator`` in ``configs/default.yaml``).
 """

@@ -10,4 +10,6 @@ frame's tracks are final, its :class:`~eyesky.records.FrameMeasurements`
 paper's flat-ground back-projection (Sec. 3.4), the baseline every estimate is measured against.
 
 The frontend never imports the backend: what it hands on is defined in :mod:`eyesky.records`.
+Settings: :mod:`~eyesky.frontend.config` (``frontend.vo``, ``frontend.ground`` in
+``configs/default.yaml``).
 """

@@ -9,4 +9,6 @@ The TrackletNet Tracker (paper Sec. 3.1, :mod:`~eyesky.tracking.tnt`): tracklets
 trackletnet`, torch) -> clustering (:mod:`~eyesky.tracking.clustering`); the first version's
 IoU tracker (:mod:`~eyesky.tracking.iou`) as a baseline; training on MDMT
 (:mod:`~eyesky.tracking.train`) with detector faults (:mod:`~eyesky.tracking.faults`).
+Settings: :mod:`~eyesky.tracking.config` (``tracker``, ``tnt.tracklets``, ``tnt.cluster`` in
+``configs/default.yaml``).
 """
