@@ -35,7 +35,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from eyesky.backend.estimator import Estimator
-from eyesky.config import EstimatorConfig
+from eyesky.config import EstimatorConfig, GroundConfig
 from eyesky.frames import world_R_cam
 from eyesky.records import (
     Camera,
@@ -58,7 +58,7 @@ def rss_mb() -> float:
 
 VO_SIGMA_ROT = math.radians(0.1)  # [rad]
 VO_SIGMA_TRANS = 0.01  # [m]
-GROUND_EVERY = 5  # frames between plane observations (FrontendConfig.ground_every)
+GROUND_EVERY = GroundConfig().every  # frames between plane observations, as eyesky run's
 
 
 def flight(
