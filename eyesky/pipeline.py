@@ -101,10 +101,14 @@ def run_flight(
             if run.localizer.mode != "online":
                 run.error += "; its measurements are kept: `eyesky reoptimize` solves them"
             raise
+        except Exception as e:  # a bug or the system (a full disk): recorded, then raised
+            run.status = "failed"
+            run.error = f"{type(e).__name__}: {' '.join(str(e).split())[:300]}"
+            raise
         finally:
             if run.status != "complete":
                 run.salvage()
-            run.write_progress()
+            run.write_progress(final=True)
     return run.result()
 
 
@@ -206,14 +210,26 @@ class RunState:
         for what, step in steps:
             try:
                 step()
-            except Exception:  # noqa: BLE001 - never lose the error that stopped us
-                logger.exception("could not %s", what)
+            except Exception as e:  # noqa: BLE001 - never lose the error that stopped us
+                logger.warning("could not %s: %s: %s", what, type(e).__name__, e)
+                logger.debug("salvage failed", exc_info=True)
 
     def _finish_held(self) -> None:
         if self.held:
             self.localize(self.tracker.finish())
 
-    def write_progress(self) -> None:
+    def write_progress(self, final: bool = False) -> None:
+        """ground.json and summary.json as the run stands.  ``final`` after a failure: a
+        write that fails too (a full disk) is logged, never raised over the first error."""
+        if final and self.status != "complete":
+            try:
+                self._write_progress()
+            except OSError as e:
+                logger.warning("could not write the run's summary: %s", e)
+            return
+        self._write_progress()
+
+    def _write_progress(self) -> None:
         planes, times = self.writer.ground_planes, self.telemetry.times
         loc, cell_m = self.config.localizer, self.config.frontend.ground.cell_m
         self.writer.ground(

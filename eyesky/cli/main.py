@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
+import traceback
 from collections.abc import Sequence
+from types import FrameType
 
 from eyesky import __version__
 from eyesky.errors import EyeskyError
@@ -46,6 +49,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C: the frame in hand is finished, outputs flushed, exit 143."""
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -54,16 +65,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     # log timings at INFO, which a user does not need: they stay at WARNING.
     logging.basicConfig(level=logging.WARNING, format="eyesky: %(levelname)s: %(message)s")
     logging.getLogger("eyesky").setLevel(level)
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread (an embedding program): leave SIGTERM alone
+        previous = None
     try:
         return int(args.func(args) or 0)
     except EyeskyError as e:
         print(f"eyesky: error: {e}", file=sys.stderr)
         return 1
+    except Terminated:
+        print("eyesky: terminated; outputs written so far are kept", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("eyesky: interrupted; outputs written so far are kept", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
+    except OSError as e:  # a full disk, a read-only folder: the file and the reason
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"eyesky: error: {where}{e.strerror or e}", file=sys.stderr)
+        if args.verbose:
+            traceback.print_exc()
+        return 1
+    except Exception as e:  # noqa: BLE001 - a bug: one line, the traceback with -v
+        brief = " ".join(str(e).split())[:300]
+        print(
+            f"eyesky: error: unexpected {type(e).__name__}: {brief} (a bug in eyesky; "
+            "outputs written so far are kept; -v shows the traceback)",
+            file=sys.stderr,
+        )
+        if args.verbose:
+            traceback.print_exc()
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

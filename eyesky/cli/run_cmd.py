@@ -1,4 +1,4 @@
-"""``eyesky run FLIGHT --out OUT [--config FILE]``."""
+"""``eyesky run FLIGHT --out OUT [--config FILE] [--offline] [--force]``."""
 
 from __future__ import annotations
 
@@ -16,15 +16,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="solve the whole flight at once (batch LM) instead of the sliding window: "
         "more accurate, outputs only at the end (measurements are written as they come)",
     )
+    p.add_argument("--force", action="store_true", help="replace a run already in --out")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from eyesky.cli._outputs import check_run_out
     from eyesky.cli.progress import frame_bar
     from eyesky.config import load_config
     from eyesky.pipeline import run_flight
 
     config = load_config(args.config)
+    check_run_out(args.out, args.force)
     with frame_bar("run", disable=args.quiet) as bar:
         result = run_flight(args.flight, args.out, config, progress=bar, offline=args.offline)
     print(

@@ -562,6 +562,7 @@ class RunWriter:
         for name in ("tracks.txt", "objects.csv", "camera.tum", "measurements.jsonl"):
             self._files[name] = open(self.out / name, "w", encoding="utf-8")
         self._files["objects.csv"].write(OBJECTS_HEADER + "\n")
+        self._files["objects.csv"].flush()  # a killed run still leaves a parseable file
         self.frames_written = 0
         #: the frame number of the last estimate written (0: none yet)
         self.last_frame = 0

@@ -172,3 +172,25 @@ def test_joint_online_and_offline_runs(small_flight, tmp_path, capsys):
     assert on < 2.4 and off < 2.4  # measured 1.61 and 1.56 m
     assert off <= on * 1.1  # batch over the whole flight is not worse than the window
     assert "offline (batch LM)" in (tmp_path / "offline" / "summary.json").read_text()
+
+
+def test_an_unexpected_error_mid_run_is_recorded_and_what_was_done_kept(
+    small_flight, tmp_path, monkeypatch
+):
+    from eyesky.tracking.stage import Tracker
+
+    step = Tracker.step
+
+    def failing(self, dets, image):
+        if self._k == 20:
+            raise RuntimeError("a bug at frame 21")
+        return step(self, dets, image)
+
+    monkeypatch.setattr(Tracker, "step", failing)
+    with pytest.raises(RuntimeError):
+        run_flight(small_flight, tmp_path / "run")
+    summary = read_json(tmp_path / "run" / "summary.json")
+    assert summary["status"] == "failed" and summary["frames_done"] == 20
+    assert summary["error"] == "RuntimeError: a bug at frame 21"
+    # The 20 frames before it: the tracker's and the window's frames were flushed.
+    assert summary["frames_written"] == 20 and len(read_tum(tmp_path / "run" / "camera.tum")) == 20
