@@ -1,12 +1,21 @@
-"""``python -m benchmarks [NAME ...]``: run the named benchmarks (default: all)."""
+"""``python -m benchmarks [NAME ...]``: run the named benchmarks (default: all; each prints its
+figures next to a baseline measured in the same run)."""
 
 from __future__ import annotations
 
 import sys
 
-from benchmarks import backend, tracking
+from benchmarks import backend, frontend, map3d, memory, pipeline, telemetry, tracking
 
-BENCHMARKS = {"backend": backend.main, "tracking": tracking.main}
+BENCHMARKS = {
+    "backend": backend.main,
+    "frontend": frontend.main,
+    "pipeline": pipeline.main,
+    "memory": memory.main,
+    "tracking": tracking.main,
+    "telemetry": telemetry.main,
+    "map3d": map3d.main,
+}
 
 if __name__ == "__main__":
     names = sys.argv[1:] or list(BENCHMARKS)

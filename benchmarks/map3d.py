@@ -21,13 +21,12 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from benchmarks._timing import best
 from eyesky.io.outputs import ObjectEstimate, RunWriter
 from eyesky.records import Boxes
 from eyesky.viz.map3d import build_map, export_ply, render_png
@@ -96,16 +95,6 @@ def bare_render(path: Path, width: int, height: int) -> None:
         finally:
             vis.destroy_window()
     cv2.imwrite(str(path), (np.clip(buf, 0, 1) * 255).astype(np.uint8)[:, :, ::-1])
-
-
-def best(fn: Callable[[], object], repeat: int) -> float:
-    """The shortest of ``repeat`` wall times of ``fn()`` [s]."""
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -22,12 +22,11 @@ from __future__ import annotations
 import argparse
 import math
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks._timing import best
 from eyesky.io.telemetry import load_telemetry, pressure_at_altitude
 from eyesky.io.tlog_writer import TlogWriter
 
@@ -52,14 +51,9 @@ def bare_tlog(path: Path) -> int:
     """pymavlink's sequential .tlog reader over the kinds eyesky reads; the message count."""
     from pymavlink import mavutil
 
-    kinds = [
-        "SCALED_PRESSURE",
-        "ATTITUDE",
-        "GPS_RAW_INT",
-        "GLOBAL_POSITION_INT",
-        "HOME_POSITION",
-        "CAMERA_TRIGGER",
-    ]
+    from eyesky.io.telemetry import _TLOG_TYPES
+
+    kinds = list(_TLOG_TYPES)  # the very kinds eyesky's reader asks for
     log = mavutil.mavlogfile(str(path))
     n = 0
     while log.recv_match(type=kinds) is not None:
@@ -84,16 +78,6 @@ def write_tlog(path: Path, minutes: float, seed: int = 0) -> None:
             w.attitude(t, *rng.normal(0.0, 0.05, 2), (i * 1e-3) % (2 * math.pi) - math.pi)
             if i % 10 == 0:
                 w.gps(t, home[0] + 1e-6 * i / 50, home[1], home[2] + h, h, satellites=12)
-
-
-def best(fn: Callable[[], object], repeat: int) -> float:
-    """The shortest of ``repeat`` wall times of ``fn()`` [s]."""
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def main(argv: list[str] | None = None) -> None:
