@@ -26,6 +26,7 @@ from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
 import yaml
 
+from eyesky._validate import at_least, in_range, positive, real, short_repr, short_text
 from eyesky.backend.config import EstimatorConfig
 from eyesky.errors import ConfigError
 from eyesky.frontend.config import DepthConfig, FrontendConfig, GroundConfig, VoConfig
@@ -79,7 +80,9 @@ def _convert(value: Any, tp: Any, key: str, where: str) -> Any:
     origin = get_origin(tp)
 
     def bad() -> ConfigError:
-        return ConfigError(where, f"key '{key}': expected {_type_name(tp)}, got {value!r}")
+        return ConfigError(
+            where, f"key '{key}': expected {_type_name(tp)}, got {short_repr(value)}"
+        )
 
     if origin in (typing.Union, types.UnionType):
         for arg in get_args(tp):
@@ -102,7 +105,10 @@ def _convert(value: Any, tp: Any, key: str, where: str) -> Any:
         raise bad()
     if tp is float:
         if isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
+            try:
+                return float(value)
+            except OverflowError:  # an integer beyond float range (10**400)
+                raise bad() from None
         raise bad()
     if tp is int:
         if isinstance(value, int) and not isinstance(value, bool):
@@ -133,12 +139,14 @@ def from_dict(cls: type[T], data: Any, where: str | Path, prefix: str = "") -> T
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(where, f"key '{prefix or '<top>'}': expected a mapping, got {data!r}")
+        raise ConfigError(
+            where, f"key '{prefix or '<top>'}': expected a mapping, got {short_repr(data)}"
+        )
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(map(str, data)) - set(fields))
     if unknown:
-        name = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+        name = short_text(f"{prefix}.{unknown[0]}" if prefix else unknown[0], 60)
         raise ConfigError(
             where, f"unknown key '{name}' (known: {', '.join(sorted(fields)) or 'none'})"
         )
@@ -166,18 +174,89 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
+#: Larger YAML files are refused unread: a config or a manifest is a few kB.
+MAX_YAML_BYTES = 1 << 20
+#: Most nodes a document may expand to, its aliases counted as copies (an alias bomb: a
+#: 1 kB file of nested ``&a [*b, *b, ...]`` lists expands to 10^9 values).
+MAX_YAML_NODES = 100_000
+
+
+def _expanded_nodes(root: yaml.Node) -> int:
+    """The nodes ``root`` stands for with every alias expanded, counted without expanding (a
+    node reached again is counted from memory); a cycle counts as too many."""
+    sizes: dict[int, int] = {}
+    busy: set[int] = set()
+
+    def size(node: yaml.Node) -> int:
+        k = id(node)
+        if k in sizes:
+            return sizes[k]
+        if k in busy:  # a node inside itself: infinite
+            return MAX_YAML_NODES + 1
+        busy.add(k)
+        n = 1
+        if isinstance(node, yaml.SequenceNode):
+            children: list[yaml.Node] = list(node.value)
+        elif isinstance(node, yaml.MappingNode):
+            children = [x for pair in node.value for x in pair]
+        else:
+            children = []
+        for c in children:
+            n += size(c)
+            if n > MAX_YAML_NODES:
+                break
+        busy.discard(k)
+        sizes[k] = n
+        return n
+
+    return size(root)
+
+
+def _safe_load(text: str) -> Any:
+    """``yaml.safe_load`` that refuses documents expanding to more than MAX_YAML_NODES nodes
+    before constructing anything."""
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        if _expanded_nodes(node) > MAX_YAML_NODES:
+            raise ValueError(
+                f"expands to more than {MAX_YAML_NODES} values (aliases repeated: an alias bomb?)"
+            )
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
 def load_yaml(path: str | Path) -> Any:
     """Parse a YAML file with a one-line error for a missing file or bad YAML."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(path, "file not found")
     try:
-        with open(path, encoding="utf-8") as f:
-            return yaml.safe_load(f)
+        size = path.stat().st_size
+        if size > MAX_YAML_BYTES:
+            raise ConfigError(path, f"too large for a YAML config ({size} bytes)")
+        raw = path.read_bytes()
+    except OSError as e:
+        raise ConfigError(path, f"cannot read the file ({e.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw[: e.start].count(b"\n") + 1
+        raise ConfigError(path, f"line {line}: not UTF-8 text (byte {e.start})") from None
+    try:
+        return _safe_load(text)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         at = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(path, f"not valid YAML{at}: {getattr(e, 'problem', e)}") from None
+        problem = short_text(str(getattr(e, "problem", None) or e))
+        raise ConfigError(path, f"not valid YAML{at}: {problem}") from None
+    except RecursionError:
+        raise ConfigError(path, "not valid YAML: nested too deeply") from None
+    except (ValueError, OverflowError) as e:  # a value YAML cannot build (a 13th month)
+        raise ConfigError(path, f"not valid YAML: {short_text(str(e))}") from None
 
 
 # --- the pipeline configuration (configs/default.yaml documents every key) -------------------
@@ -194,12 +273,20 @@ class LocalizerConfig:
     max_range: float = 500.0
     min_depression_deg: float = 1.0
 
+    def __post_init__(self) -> None:
+        real(self, "ground_height")
+        positive(self, "max_range")
+        in_range(self, "min_depression_deg", 0.0, 89.0)  # 90: only straight down is kept
+
 
 @dataclass(frozen=True)
 class OutputConfig:
     """The run folder's writers (:mod:`eyesky.io.outputs`)."""
 
     summary_every: int = 30
+
+    def __post_init__(self) -> None:
+        at_least(self, "summary_every", 1)
 
 
 @dataclass(frozen=True)
@@ -233,7 +320,7 @@ def load_config(path: str | Path | None = None) -> PipelineConfig:
 
 def _merge(base: dict[str, Any], over: Any, where: str) -> dict[str, Any]:
     if not isinstance(over, dict):
-        raise ConfigError(where, f"expected a mapping at the top, got {over!r}")
+        raise ConfigError(where, f"expected a mapping at the top, got {short_repr(over)}")
     out = dict(base)
     for k, v in over.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):

@@ -145,12 +145,13 @@ def test_cross_key_check_names_the_section(tmp_path):
 def test_config_imports_no_component_code():
     # The config is read before anything runs: it must not pull in the image, tracking or
     # estimation code (nor their cv2 / torch / gtsam), and no component may import it back.
+    # eyesky._validate (the bounds checks every config's __post_init__ calls) is stdlib only.
     code = (
         "import sys, eyesky.config; "
         "heavy = {'numpy', 'cv2', 'torch', 'gtsam', 'scipy'}; "
         "mods = [m for m in sys.modules if m.split('.')[0] in heavy or m.startswith('eyesky.')"
         " and not m.endswith(('config', 'errors')) and m not in ('eyesky.frontend', "
-        "'eyesky.tracking', 'eyesky.backend')]; "
+        "'eyesky.tracking', 'eyesky.backend', 'eyesky._validate')]; "
         "print(sorted(mods))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

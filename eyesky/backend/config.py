@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from eyesky._validate import at_least, in_range, non_negative, positive
+
 __all__ = ["EstimatorConfig"]
 
 
@@ -61,3 +63,60 @@ class EstimatorConfig:
     reuse_factor_slots: bool = True
     covariances: bool = True
     covariance_every_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        # noise sigmas, rates and scales: 0 makes a factor singular, < 0 or NaN fails mid-run
+        positive(
+            self,
+            "lag_s",  # <= 0: every state leaves the window at once (0 % 3D coverage)
+            "sigma_baro",
+            "sigma_baro_bias",
+            "baro_bias_rate",
+            "sigma_tilt_deg",
+            "sigma_yaw_deg",
+            "gps_sigma_horizontal",
+            "gps_sigma_vertical",
+            "telemetry_delta_rot",
+            "telemetry_delta_trans",
+            "telemetry_delta_vertical",
+            "vo_gate_m",
+            "vo_gate_deg",
+            "drone_max_speed",
+            "drone_max_turn_rate",
+            "footpoint_sigma_px",
+            "footpoint_robust_k",
+            "on_ground_sigma",
+            "ground_sigma_normal",
+            "ground_sigma_height",
+            "ground_robust_k",
+            "ground_gate_deg",
+            "ground_gate_m",
+            "gauge_sigma_heading",
+            "gauge_sigma_along",
+            "home_ground_sigma_tilt_deg",
+            "home_ground_sigma_height",
+            "birth_velocity_sigma",
+            "vertical_q",
+            "link_gate_m",
+            "relinearize_threshold",
+        )
+        # 0 is meaningful: marginalise at every update, every frame a keyframe, no relative
+        # slack, no link across a gap, covariances at every frame
+        non_negative(
+            self,
+            "marginalize_every_s",
+            "keyframe_interval_s",
+            "vo_gate_rel",
+            "footpoint_sigma_box",
+            "ground_gate_rel",
+            "max_link_gap_s",
+            "link_gate_range",
+            "covariance_every_s",
+        )
+        in_range(self, "ground_max_tilt_deg", 0.0, 90.0)
+        at_least(self, "relinearize_skip", 1)
+        if self.lag_s < self.keyframe_interval_s:
+            raise ValueError(
+                f"lag_s ({self.lag_s}) must be >= keyframe_interval_s ({self.keyframe_interval_s}):"
+                " the window must hold a keyframe"
+            )

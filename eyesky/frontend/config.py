@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from eyesky._validate import at_least, fraction, in_range, non_negative, positive
+
 __all__ = ["DepthConfig", "FrontendConfig", "GroundConfig", "VoConfig"]
 
 
@@ -54,6 +56,43 @@ class VoConfig:
     # correction drove the scale 14 % off, where the initial estimate was 2 % off.
     scale_gain: float = 0.0
 
+    def __post_init__(self) -> None:
+        at_least(self, "pyramid_levels", 1, 12)
+        at_least(self, "align_max_level", 0)
+        at_least(self, "align_min_level", 0)
+        if self.align_min_level > self.align_max_level:
+            raise ValueError(
+                f"align_min_level ({self.align_min_level}) must be <= align_max_level "
+                f"({self.align_max_level})"
+            )
+        for name in ("align_max_iter", "patch_size", "max_features", "grid_cell", "refine_iter"):
+            at_least(self, name, 1)
+        at_least(self, "fast_threshold", 0, 255)
+        at_least(self, "lk_window", 3)  # OpenCV's LK needs a window larger than 2 px
+        at_least(self, "lk_levels", 0, 10)
+        at_least(self, "min_tracked", 3)  # a pose needs three points
+        at_least(self, "kf_min_tracked", 0)
+        at_least(self, "seed_max_age", 1)
+        at_least(self, "init_min_inliers", 5)  # the five-point essential matrix
+        at_least(self, "init_max_frames", 1)
+        at_least(self, "scale_window", 1)
+        positive(
+            self,
+            "huber_k",
+            "align_velocity_sigma",
+            "refine_velocity_sigma",
+            "lk_max_shift",
+            "reproj_outlier_px",
+            "px_sigma",
+            "cov_inflation",
+            "max_photometric",
+            "kf_translation_ratio",
+            "seed_convergence",
+            "init_max_rotation_dev_deg",
+        )
+        non_negative(self, "init_min_disparity", "scale_tolerance")
+        fraction(self, "scale_gain")
+
 
 @dataclass(frozen=True)
 class DepthConfig:
@@ -70,6 +109,18 @@ class DepthConfig:
     converge_ratio: float = 50.0  # a depth is accepted when σ_ρ < ρ_range / this ...
     min_measurements: int = 2  # ... and at least this many frames measured it
     propagation_passes: int = 2
+
+    def __post_init__(self) -> None:
+        at_least(self, "patch", 2)  # one pixel has no ZNCC
+        at_least(self, "n_samples", 2)
+        at_least(self, "min_measurements", 1)
+        at_least(self, "propagation_passes", 0)
+        positive(self, "depth_min", "px_sigma", "converge_ratio")
+        if not self.depth_max > self.depth_min:
+            raise ValueError(f"depth_max ({self.depth_max}) must be > depth_min ({self.depth_min})")
+        positive(self, "depth_max")  # finite
+        in_range(self, "zncc_min", -1.0, 1.0)
+        non_negative(self, "min_texture", "min_parallax_px")
 
 
 @dataclass(frozen=True)
@@ -103,6 +154,34 @@ class GroundConfig:
     sigma_height_floor: float = 0.3
     seed: int = 0
     depth: DepthConfig = field(default_factory=DepthConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("window", "every", "ransac_iters"):
+            at_least(self, name, 1)  # every: 0 divides by zero
+        at_least(self, "min_points", 3)  # a plane needs three points
+        at_least(self, "seed", 0)
+        if not self.offsets or any(isinstance(o, bool) or o < 1 for o in self.offsets):
+            raise ValueError(f"offsets must be a non-empty list of frames >= 1, got {self.offsets}")
+        if len(self.grid) != 2 or any(isinstance(g, bool) or g < 1 for g in self.grid):
+            raise ValueError(f"grid must be two counts >= 1 (rows, columns), got {self.grid}")
+        positive(
+            self,
+            "cell_m",
+            "ransac_threshold",
+            "max_rel_sigma",
+            "max_range",
+            "sigma_normal_floor",
+            "sigma_height_floor",
+        )
+        non_negative(
+            self,
+            "min_patch_px",
+            "ransac_rel_threshold",
+            "max_height_dev_rel",
+            "max_height_dev_m",
+            "min_extent_m",
+        )
+        in_range(self, "max_tilt_deg", 0.0, 90.0)
 
 
 @dataclass(frozen=True)

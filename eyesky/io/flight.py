@@ -109,7 +109,63 @@ def load_manifest(flight_dir: str | Path) -> Manifest:
         raise FlightError(
             path, f"key 'camera.hfov_deg': expected (1, 179), got {m.camera.hfov_deg}"
         )
+    _check_camera(m.camera, path)
+    _check_mount(m.mount, path)
+    ref = m.baro.reference
+    if not isinstance(ref, str) and not (BARO_REFERENCE_HPA[0] <= ref <= BARO_REFERENCE_HPA[1]):
+        lo, hi = BARO_REFERENCE_HPA
+        raise FlightError(
+            path,
+            f"key 'baro.reference': expected 'first' or a pressure in hPa ({lo:g} to {hi:g}), "
+            f"got {ref}",
+        )
     return m
+
+
+#: A reference pressure [hPa] outside this is a mistake (Pa given for hPa, a sign lost): the
+#: lowest sea-level pressure on record is 870 hPa, the air at 10 km about 265 hPa.
+BARO_REFERENCE_HPA = (100.0, 1200.0)
+#: Mount angles beyond a full turn are a typo (720 for 72, radians given as degrees x 57).
+MAX_MOUNT_DEG = 360.0
+
+
+def _check_camera(c: CameraSpec, path: Path) -> None:
+    for name in ("fx", "fy"):
+        v = getattr(c, name)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise FlightError(path, f"key 'camera.{name}': expected a positive number, got {v}")
+    for name in ("cx", "cy"):
+        v = getattr(c, name)
+        if v is not None and not math.isfinite(v):
+            raise FlightError(path, f"key 'camera.{name}': expected a finite number, got {v}")
+    if c.fy is not None and c.fx is None:
+        raise FlightError(path, "key 'camera.fy': given without fx (give fx, or hfov_deg alone)")
+    for i, v in enumerate(c.distortion):
+        if not math.isfinite(v):
+            raise FlightError(
+                path, f"key 'camera.distortion[{i}]': expected a finite number, got {v}"
+            )
+
+
+def _check_mount(mount: MountSpec, path: Path) -> None:
+    for name in ("roll_deg", "pitch_deg", "yaw_deg"):
+        v = getattr(mount, name)
+        if not (math.isfinite(v) and abs(v) <= MAX_MOUNT_DEG):
+            raise FlightError(
+                path,
+                f"key 'mount.{name}': expected degrees in [-{MAX_MOUNT_DEG:g}, "
+                f"{MAX_MOUNT_DEG:g}], got {v}",
+            )
+    # Ry(pitch) about the body's right axis (FRD, eyesky.frames): pitch < 0 tilts the optical
+    # axis down (-90: straight down), pitch > 0 up, above the horizon, where no ground is.
+    p = (mount.pitch_deg + 180.0) % 360.0 - 180.0
+    if p > 0.0:
+        logger.warning(
+            "%s: mount.pitch_deg %g looks above the horizon (negative is down, -90 straight "
+            "down): no ground will be seen",
+            path,
+            mount.pitch_deg,
+        )
 
 
 def camera_for(m: Manifest, width: int, height: int, where: str | Path) -> Camera:

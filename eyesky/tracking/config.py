@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from eyesky._validate import at_least, fraction, non_negative, positive, real
+
 __all__ = ["ClusterConfig", "TntConfig", "TrackerConfig", "TrackletConfig"]
 
 
@@ -25,6 +27,12 @@ class TrackerConfig:
     max_age: int = 15
     min_hits: int = 3
     min_score: float = 0.1
+
+    def __post_init__(self) -> None:
+        fraction(self, "iou_threshold")
+        at_least(self, "max_age", 0)
+        at_least(self, "min_hits", 1)
+        real(self, "min_score")  # detectors' scores are not always in [0, 1]
 
 
 @dataclass(frozen=True)
@@ -42,6 +50,11 @@ class TrackletConfig:
     ambiguity: float = 0.1
     max_hist_distance: float = 0.45
     min_score: float = 0.1
+
+    def __post_init__(self) -> None:
+        fraction(self, "iou_threshold", "max_hist_distance")  # Bhattacharyya: [0, 1]
+        non_negative(self, "ambiguity")
+        real(self, "min_score")
 
 
 @dataclass(frozen=True)
@@ -63,6 +76,16 @@ class ClusterConfig:
     lam: float = 0.3
     max_passes: int = 2
     max_per_tracklet: int = 0
+
+    def __post_init__(self) -> None:
+        at_least(self, "max_gap", 1)  # < 1: no edge at all, every tracklet its own track
+        non_negative(self, "gate_base", "gate_rate", "lam")
+        if not self.gate_base + self.gate_rate > 0:
+            raise ValueError("gate_base and gate_rate cannot both be 0 (no edge would pass)")
+        if not 0.0 < self.p0 < 1.0:
+            raise ValueError(f"p0 must be in (0, 1), got {self.p0!r}")
+        at_least(self, "max_passes", 0)
+        at_least(self, "max_per_tracklet", 0)
 
 
 @dataclass(frozen=True)
@@ -100,6 +123,13 @@ class TntConfig:
     weights: str | None = None
 
     def __post_init__(self) -> None:
+        for name in ("window", "lag", "step", "min_length", "smooth_k"):
+            at_least(self, name, 0 if name == "lag" else 1)
+        real(self, "min_mean_score", "low_score")
+        non_negative(self, "appearance_weight", "appearance_ref", "world_penalty")
+        positive(self, "world_max_speed", "fps")
+        if self.weights is not None and not self.weights.strip():
+            raise ValueError("weights must be a file path or null (the shipped weights)")
         if self.lag < 0 or self.step < 1 or self.lag + self.step > self.window:
             raise ValueError(
                 f"TntConfig needs lag >= 0, step >= 1, lag + step <= window; got lag={self.lag}, "
