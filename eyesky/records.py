@@ -385,15 +385,76 @@ class Trajectory:
 # re-optimised without its video: ``eyesky reoptimize``)
 
 
-def _arr(x: Any, shape: tuple[int, ...]) -> Array | None:
+# The readers below raise ValueError naming the key for a record of the wrong shape or type
+# (eyesky.io.outputs.read_measurements adds the file and line).  JSON has no NaN: the writer
+# stores a non-finite number as null, so null reads back as NaN inside an array.
+
+
+def _json_float(x: Any, what: str) -> float:
+    """A JSON number (or null: NaN) as float; ValueError naming ``what`` otherwise."""
+    if x is None:
+        return math.nan
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        raise ValueError(f"{what}: expected a number, got {_short(x)}")
+    try:
+        return float(x)
+    except OverflowError:
+        raise ValueError(f"{what}: number out of range") from None
+
+
+def _json_int(x: Any, what: str) -> int:
+    if isinstance(x, bool) or not isinstance(x, int):
+        raise ValueError(f"{what}: expected an integer, got {_short(x)}")
+    return x
+
+
+def _json_floats(x: Any, shape: tuple[int, ...], what: str) -> Array:
+    """A nested JSON list of exactly ``shape`` numbers (null: NaN) as an array."""
+
+    def walk(v: Any, dims: tuple[int, ...]) -> list[Any] | float:
+        if not dims:
+            return _json_float(v, what)
+        if not isinstance(v, list) or len(v) != dims[0]:
+            size = "x".join(map(str, shape))
+            raise ValueError(f"{what}: expected {size} numbers, got {_short(x)}")
+        return [walk(e, dims[1:]) for e in v]
+
+    return np.array(walk(x, shape), dtype=float).reshape(shape)
+
+
+def _json_list(d: dict[str, Any], key: str) -> list[Any]:
+    v = d.get(key)
+    if v is None:
+        return []
+    if not isinstance(v, list):
+        raise ValueError(f"{key}: expected a list, got {_short(v)}")
+    return v
+
+
+def _json_key(d: Any, key: str, what: str = "") -> Any:
+    if not isinstance(d, dict):
+        raise ValueError(f"{what or 'record'}: expected a JSON object, got {_short(d)}")
+    if key not in d:
+        raise ValueError(f"missing key '{what + '.' if what else ''}{key}'")
+    return d[key]
+
+
+def _short(x: Any) -> str:
+    from eyesky._validate import short_repr
+
+    return short_repr(x, 60)
+
+
+def _arr(x: Any, shape: tuple[int, ...], what: str = "value") -> Array | None:
     if x is None:
         return None
-    a = np.asarray(x, dtype=float).reshape(shape)
+    a = _json_floats(x, shape, what)
     return a if np.all(np.isfinite(a)) else None
 
 
-def _num(x: Any) -> float | None:
-    return None if x is None or not math.isfinite(float(x)) else float(x)
+def _num(x: Any, what: str = "value") -> float | None:
+    v = _json_float(x, what)
+    return v if math.isfinite(v) else None
 
 
 @dataclass(frozen=True)
@@ -426,14 +487,21 @@ class TrackObservation:
         ]
 
     @classmethod
-    def from_json(cls, a: list[Any]) -> TrackObservation:
+    def from_json(cls, a: Any, what: str = "track") -> TrackObservation:
+        """From ``[id, category, u, v, l, t, w, h, score, region]``; ValueError if malformed."""
+        if not isinstance(a, list) or len(a) != 10:
+            raise ValueError(
+                f"{what}: expected [id, category, u, v, l, t, w, h, score, region], got {_short(a)}"
+            )
+        if not isinstance(a[1], str | int) or isinstance(a[1], bool):
+            raise ValueError(f"{what}: category must be a name or an id, got {_short(a[1])}")
         return cls(
-            int(a[0]),
-            Category.of(str(a[1])),
-            np.array(a[2:4], float),
-            np.array(a[4:8], float),
-            float(a[8]),
-            int(a[9]),
+            _json_int(a[0], f"{what} id"),
+            Category.of(a[1]),
+            _json_floats(a[2:4], (2,), f"{what} uv"),
+            _json_floats(a[4:8], (4,), f"{what} ltwh"),
+            _json_float(a[8], f"{what} score"),
+            _json_int(a[9], f"{what} region"),
         )
 
 
@@ -457,13 +525,15 @@ class GroundObservation:
         }
 
     @classmethod
-    def from_json(cls, d: dict[str, Any]) -> GroundObservation:
+    def from_json(cls, d: Any, what: str = "ground") -> GroundObservation:
+        """From ``{region, cam_n, height, covariance}``; ValueError naming a bad key."""
+        region = _json_int(_json_key(d, "region", what), f"{what}.region")
         cov = d.get("covariance")
         return cls(
-            int(d["region"]),
-            np.array(d["cam_n"], float),
-            float(d["height"]),
-            None if cov is None else np.array(cov, float),
+            region,
+            _json_floats(_json_key(d, "cam_n", what), (3,), f"{what}.cam_n"),
+            _json_float(_json_key(d, "height", what), f"{what}.height"),
+            None if cov is None else _json_floats(cov, (3, 3), f"{what}.covariance"),
         )
 
 
@@ -479,8 +549,12 @@ class RelativePose:
         return {"prev_T_cur": self.prev_T_cur.tolist(), "covariance": self.covariance.tolist()}
 
     @classmethod
-    def from_json(cls, d: dict[str, Any]) -> RelativePose:
-        return cls(np.array(d["prev_T_cur"], float), np.array(d["covariance"], float))
+    def from_json(cls, d: Any, what: str = "vo") -> RelativePose:
+        """From ``{prev_T_cur, covariance}``; ValueError naming a bad key."""
+        return cls(
+            _json_floats(_json_key(d, "prev_T_cur", what), (4, 4), f"{what}.prev_T_cur"),
+            _json_floats(_json_key(d, "covariance", what), (6, 6), f"{what}.covariance"),
+        )
 
 
 @dataclass(frozen=True)
@@ -513,16 +587,31 @@ class FrameMeasurements:
         }
 
     @classmethod
-    def from_json(cls, d: dict[str, Any]) -> FrameMeasurements:
+    def from_json(cls, d: Any) -> FrameMeasurements:
+        """From one ``measurements.jsonl`` record; ValueError naming the bad key (``frame``
+        and ``time`` are required, the rest may be null or absent)."""
+        frame = _json_int(_json_key(d, "frame"), "frame")
+        if frame < 1:
+            raise ValueError(f"frame: expected a frame number >= 1, got {frame}")
+        time = _json_float(_json_key(d, "time"), "time")
+        if not math.isfinite(time):
+            raise ValueError("time: expected a finite number, got null")
+        vo = d.get("vo")
         return cls(
-            frame=int(d["frame"]),
-            time=float(d["time"]),
-            world_R_cam=_arr(d.get("world_R_cam"), (3, 3)),
-            baro_alt=_num(d.get("baro_alt")),
-            gps_enu=_arr(d.get("gps_enu"), (3,)),
-            tracks=tuple(TrackObservation.from_json(t) for t in d.get("tracks", [])),
-            vo=None if d.get("vo") is None else RelativePose.from_json(d["vo"]),
-            ground=tuple(GroundObservation.from_json(g) for g in d.get("ground", [])),
+            frame=frame,
+            time=time,
+            world_R_cam=_arr(d.get("world_R_cam"), (3, 3), "world_R_cam"),
+            baro_alt=_num(d.get("baro_alt"), "baro_alt"),
+            gps_enu=_arr(d.get("gps_enu"), (3,), "gps_enu"),
+            tracks=tuple(
+                TrackObservation.from_json(t, f"tracks[{i}]")
+                for i, t in enumerate(_json_list(d, "tracks"))
+            ),
+            vo=None if vo is None else RelativePose.from_json(vo),
+            ground=tuple(
+                GroundObservation.from_json(g, f"ground[{i}]")
+                for i, g in enumerate(_json_list(d, "ground"))
+            ),
         )
 
 

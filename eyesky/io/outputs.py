@@ -525,24 +525,62 @@ def read_json(path: str | Path) -> Any:
 
 
 def read_measurements(path: str | Path) -> Iterator[dict[str, Any]]:
-    """Yield the per-frame measurement records of ``measurements.jsonl``.
+    """Yield the per-frame measurement records of ``measurements.jsonl``, each checked.
 
-    A last line cut short by a killed run is skipped; a bad line elsewhere is an error.
+    A last line cut short by a killed run is skipped; a bad line elsewhere is an error naming
+    the line and the key (:meth:`FrameMeasurements.from_json`).  Records must come in frame
+    order with increasing times (the writer's order): a record repeating an earlier frame is
+    dropped with a warning (a run appended twice), one going back in frame or time is an
+    error (the file was edited or concatenated out of order; sorting it would hide that).
     """
     path = Path(path)
     if not path.is_file():
         raise EyeskyError(path, "measurements file not found")
-    with open(path, encoding="utf-8") as f:
-        lines = f.readlines()
-    for k, line in enumerate(lines, start=1):
-        if not line.strip():
+    try:
+        lines = path.read_bytes().split(b"\n")
+    except OSError as e:
+        raise EyeskyError(path, f"cannot read the file ({e.strerror})") from None
+    cut_last = bool(lines) and lines[-1] != b""  # no newline after the last line
+    last: tuple[int, float] | None = None  # frame, time of the last record yielded
+    seen: set[int] = set()
+    repeated: list[int] = []
+    for k, raw in enumerate(lines, start=1):
+        if not raw.strip():
             continue
         try:
-            yield json.loads(line)
-        except json.JSONDecodeError:
-            if k == len(lines) and not line.endswith("\n"):
-                return
+            d = json.loads(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise EyeskyError(path, f"line {k}: not UTF-8 text") from None
+        except (ValueError, RecursionError):  # JSONDecodeError, a 5000-digit integer
+            if k == len(lines) and cut_last:
+                break
             raise EyeskyError(path, f"line {k}: not valid JSON") from None
+        try:
+            m = FrameMeasurements.from_json(d)
+        except ValueError as e:
+            raise EyeskyError(path, f"line {k}: not a measurement record: {e}") from None
+        if m.frame in seen:
+            repeated.append(m.frame)
+            continue
+        if last is not None and m.frame < last[0]:
+            raise EyeskyError(
+                path,
+                f"line {k}: frame {m.frame} after frame {last[0]} (records must be in frame order)",
+            )
+        if last is not None and not m.time > last[1]:
+            raise EyeskyError(
+                path, f"line {k}: time {m.time} s of frame {m.frame} is not after {last[1]} s"
+            )
+        last = (m.frame, m.time)
+        seen.add(m.frame)
+        yield d
+    if repeated:
+        logger.warning(
+            "%s: %d records repeat an earlier frame (first: frame %d); dropped, the first kept",
+            path,
+            len(repeated),
+            repeated[0],
+        )
 
 
 class RunWriter:

@@ -85,7 +85,10 @@ def test_run_writer_streams_and_reads_back(tmp_path):
     obj = ObjectEstimate(1, 0.0, 1, "car", np.array([1.0, 2.0, 0.0]), np.full(3, np.nan), 30.0)
     with RunWriter(out) as w:
         w.frame(
-            tracks, [obj], (0.0, np.zeros(3), np.array([0, 0, 0, 1.0])), {"frame": 1, "x": np.nan}
+            tracks,
+            [obj],
+            (0.0, np.zeros(3), np.array([0, 0, 0, 1.0])),
+            {"frame": 1, "time": 0.0, "x": np.nan},
         )
         # Written and flushed before close: a killed run keeps it.
         assert "1,1,1.00,2.00" in (out / "tracks.txt").read_text()
@@ -94,13 +97,15 @@ def test_run_writer_streams_and_reads_back(tmp_path):
     assert len(objs) == 1 and objs[0].category == "car" and np.isnan(objs[0].sigma).all()
     assert objs[0].geodetic is None and objs[0].range_m == pytest.approx(30.0)
     assert read_json(out / "summary.json") == {"frames_done": 1, "bad": None}
-    assert list(read_measurements(out / "measurements.jsonl")) == [{"frame": 1, "x": None}]
+    assert list(read_measurements(out / "measurements.jsonl")) == [
+        {"frame": 1, "time": 0.0, "x": None}
+    ]
     assert len(read_tum(out / "camera.tum")) == 1
 
 
 def test_measurements_tolerate_a_cut_last_line(tmp_path):
     p = tmp_path / "m.jsonl"
-    p.write_text(json.dumps({"frame": 1}) + "\n" + '{"frame": 2, "tr')
+    p.write_text(json.dumps({"frame": 1, "time": 0.0}) + "\n" + '{"frame": 2, "tr')
     assert [r["frame"] for r in read_measurements(p)] == [1]
     p.write_text('{"frame": 1\n{"frame": 2}\n')
     with pytest.raises(EyeskyError, match="line 1"):
