@@ -197,6 +197,8 @@ class Telemetry:
     - ``attitude``: columns ("roll", "pitch", "yaw") [rad], body FRD w.r.t. NED (angular).
     - ``gps``: 3D fixes only; columns ("east", "north", "up", "lat", "lon", "alt",
       "satellites", "hdop"): ENU [m] about ``home``, lat/lon [deg], alt [m MSL].
+    - ``gps_velocity``: the GPS's velocity over ground, columns ("east", "north", "up") [m/s]
+      in the local ENU world; "up" is NaN where the log has no vertical speed.
     - ``home``: the world origin (HOME_POSITION, else the first 3D fix); None without GPS.
     - ``camera_triggers``: (K,) times of CAMERA_TRIGGER messages [s].
     """
@@ -207,6 +209,7 @@ class Telemetry:
     gps: TimeSeries | None
     home: GeoPoint | None
     camera_triggers: Array = field(default_factory=lambda: np.zeros(0))
+    gps_velocity: TimeSeries | None = None
 
     @property
     def start(self) -> float:

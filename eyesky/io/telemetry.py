@@ -17,6 +17,10 @@ frames; corrupt bytes are skipped by pymavlink's robust parser):
   own fix, with a fix type, satellite count and HDOP; GLOBAL_POSITION_INT is the autopilot's
   filtered estimate, has no fix field (a zero lat/lon there means "no position" and is
   dropped) and no satellites/HDOP (NaN in the output).
+- GPS velocity: ``GLOBAL_POSITION_INT`` ``vx``/``vy``/``vz`` [cm/s, NED] -> ENU [m/s] (3D, at
+  every message); where a log has none, ``GPS_RAW_INT`` ``vel`` [cm/s] and ``cog`` [cdeg from
+  north] (horizontal only: "up" is NaN; unknown 65535 values dropped).  Zero lat/lon rows of
+  GLOBAL_POSITION_INT carry no velocity either and are dropped.
 - ``HOME_POSITION``: the world origin (the last one in the log: home is re-set at arming,
   and an earlier one may predate it).
 - ``CAMERA_TRIGGER``: record stamps of the triggers.
@@ -32,7 +36,8 @@ kind is read from the one (system, component) that sent most of that kind.
 - ``GPS``: ``Status >= 3`` is a 3D fix; Lat/Lng [deg] (DFReader scales the 1e7 integers; raw
   integers are rescaled if a reader ever hands them over), Alt [m MSL], NSats, HDop.  Old
   (TimeMS-era) logs stamp GPS with the GPS time of week in ``TimeMS`` and put the boot time
-  in ``T``: ``T`` is used there.
+  in ``T``: ``T`` is used there.  Velocity from the same messages: ``Spd`` [m/s] over ground,
+  ``GCrs`` [deg from north], ``VZ`` [m/s, down] -> ENU [m/s] ("up" NaN without ``VZ``).
 - ``CAM``: camera trigger times, where they carry a boot-clock stamp.
 
 Every kind is cleaned the same way: non-finite samples and values outside physical ranges
@@ -80,6 +85,7 @@ __all__ = [
     "ATTITUDE_COLUMNS",
     "BARO_COLUMNS",
     "GPS_COLUMNS",
+    "GPS_VELOCITY_COLUMNS",
     "ISA_EXPONENT",
     "ISA_LAPSE_K_PER_M",
     "ISA_SCALE_HEIGHT_M",
@@ -92,6 +98,7 @@ __all__ = [
 BARO_COLUMNS: tuple[str, ...] = ("alt", "pressure")
 ATTITUDE_COLUMNS: tuple[str, ...] = ("roll", "pitch", "yaw")
 GPS_COLUMNS: tuple[str, ...] = ("east", "north", "up", "lat", "lon", "alt", "satellites", "hdop")
+GPS_VELOCITY_COLUMNS: tuple[str, ...] = ("east", "north", "up")
 
 # --------------------------------------------------------------------------------------
 # The ISA standard atmosphere (troposphere), the one place these formulas live.
@@ -138,11 +145,13 @@ _TLOG_TYPES = (
 )
 _BIN_TYPES = ("BARO", "ATT", "GPS", "CAM")
 _Getter = Callable[[str], Any]
+_UINT16_UNKNOWN = 65535  # MAVLink's "unknown" for uint16 fields (vel, cog, eph)
 BoolArray = NDArray[np.bool_]
 #: Physical ranges outside which a sample is corrupt.
 _PRESS_RANGE_HPA = (1.0, 1200.0)
 _ALT_ABS_MAX_M = 20_000.0  # barometric altitude about the reference
 _GPS_ALT_RANGE_M = (-1_000.0, 50_000.0)  # MSL
+_VEL_MAX_MPS = 150.0  # faster than any multicopter: a corrupt sample
 _T_MAX_S = 1e10  # later than 2286 on the unix clock, or 300 years of boot time
 #: GPS clocks further than this from the baro/attitude span cannot be aligned with them [s].
 _CLOCK_SLACK_S = 60.0
@@ -159,6 +168,8 @@ class _Raw:
     att: list[tuple[float, float, float]] = field(default_factory=list)  # [rad]
     gps_t: list[float] = field(default_factory=list)
     gps: list[tuple[float, float, float, float, float]] = field(default_factory=list)
+    vel_t: list[float] = field(default_factory=list)
+    vel: list[tuple[float, float, float]] = field(default_factory=list)  # ENU [m/s]
     home: GeoPoint | None = None
     triggers: list[float] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
@@ -267,6 +278,18 @@ def _read_tlog(path: Path) -> _Raw:
                 continue
             raw.gps_t.append(t)
             raw.gps.append((m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, math.nan, math.nan))
+    for _, t, m in rows["GLOBAL_POSITION_INT"]:
+        if m.lat == 0 and m.lon == 0:
+            continue
+        raw.vel_t.append(t)
+        raw.vel.append((m.vy * 1e-2, m.vx * 1e-2, -m.vz * 1e-2))  # NED cm/s -> ENU m/s
+    if not raw.vel:
+        for _, t, m in rows["GPS_RAW_INT"]:
+            if m.fix_type < 3 or m.vel == _UINT16_UNKNOWN or m.cog == _UINT16_UNKNOWN:
+                continue
+            speed, course = m.vel * 1e-2, math.radians(m.cog * 1e-2)
+            raw.vel_t.append(t)
+            raw.vel.append((speed * math.sin(course), speed * math.cos(course), math.nan))
 
     homes = [
         GeoPoint(m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
@@ -376,6 +399,13 @@ def _df_sample(typ: str, fields: Sequence[str], get: _Getter, raw: _Raw) -> bool
                 _df_field(get, fields, "HDop"),
             )
         )
+        speed, course = _df_field(get, fields, "Spd"), _df_field(get, fields, "GCrs")
+        if math.isfinite(speed) and math.isfinite(course):
+            course = math.radians(course)
+            raw.vel_t.append(tt[0])
+            raw.vel.append(
+                (speed * math.sin(course), speed * math.cos(course), -_df_field(get, fields, "VZ"))
+            )
     elif typ == "CAM":
         tt = _df_time(get, fields)
         if tt is None:  # old CAM messages carry only the GPS time
@@ -456,6 +486,7 @@ def _read_bin(path: Path) -> _Raw:
             logger.warning("%s: GPS has no boot-clock stamp; GPS dropped", path)
             raw.notes.append("GPS dropped: stamped with GPS time, not the boot clock")
             raw.gps_t, raw.gps = [], []
+            raw.vel_t, raw.vel = [], []
     logger.debug("%s: dataflash messages %s", path, dict(counts))
     return raw
 
@@ -606,6 +637,21 @@ def _build(path: Path, raw: _Raw, p_ref: float | None, *, tlog: bool, what: str)
             enu = geodetic_to_enu(v[:, 0], v[:, 1], v[:, 2], home.as_tuple())
             gps = TimeSeries(t, np.concatenate([enu, v], axis=1), GPS_COLUMNS)
 
+    gps_velocity: TimeSeries | None = None
+    if raw.vel_t:
+        # east/north must be valid; up may be unknown (NaN: a log without vertical speed).
+        t, v, dropped["gps_velocity"] = _clean(
+            raw.vel_t,
+            raw.vel,
+            3,
+            lambda v: (
+                np.all(np.abs(v[:, :2]) <= _VEL_MAX_MPS, axis=1)
+                & (np.isnan(v[:, 2]) | (np.abs(v[:, 2]) <= _VEL_MAX_MPS))
+            ),
+        )
+        if len(t):
+            gps_velocity = TimeSeries(t, v, GPS_VELOCITY_COLUMNS)
+
     if baro is None and attitude is None and gps is None:
         raise TelemetryError(path, f"no usable barometer, attitude or GPS messages in this {what}")
 
@@ -614,15 +660,23 @@ def _build(path: Path, raw: _Raw, p_ref: float | None, *, tlog: bool, what: str)
     for note in raw.notes:
         logger.debug("%s: %s", path, note)
     logger.debug(
-        "%s: baro %d, attitude %d, gps %d, camera triggers %d, dropped %s, home %s",
+        "%s: baro %d, attitude %d, gps %d, gps velocity %d, camera triggers %d, dropped %s, "
+        "home %s",
         path,
         len(baro) if baro is not None else 0,
         len(attitude) if attitude is not None else 0,
         len(gps) if gps is not None else 0,
+        len(gps_velocity) if gps_velocity is not None else 0,
         len(trig),
         dropped,
         home,
     )
     return Telemetry(
-        source=path, baro=baro, attitude=attitude, gps=gps, home=home, camera_triggers=trig
+        source=path,
+        baro=baro,
+        attitude=attitude,
+        gps=gps,
+        home=home,
+        camera_triggers=trig,
+        gps_velocity=gps_velocity,
     )

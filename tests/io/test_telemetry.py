@@ -18,6 +18,7 @@ from eyesky.io.telemetry import (
     ATTITUDE_COLUMNS,
     BARO_COLUMNS,
     GPS_COLUMNS,
+    GPS_VELOCITY_COLUMNS,
     ISA_EXPONENT,
     load_telemetry,
     pressure_altitude,
@@ -579,3 +580,74 @@ def test_corrupt_bytes_mid_file_are_skipped(tmp_path, rng, capfd):
     tel2 = load_telemetry(bad)
     assert tel2.baro is not None and len(tel2.baro) > 800
     assert np.all(np.diff(tel2.baro.t) > 0)
+
+
+# --------------------------------------------------------------------------------------
+# GPS velocity
+# --------------------------------------------------------------------------------------
+def test_bin_gps_velocity_matches_reference_decode():
+    tel = load_telemetry(_data(FIXTURES / "pymavlink_test.BIN"))
+    gps = [r for r in _dumped("GPS") if r["Status"] >= 3]
+    v = tel.gps_velocity
+    assert v is not None and v.columns == GPS_VELOCITY_COLUMNS and len(v) == len(gps)
+    np.testing.assert_allclose(v.t, [r["TimeUS"] / 1e6 for r in gps], atol=1e-9)
+    # Spd over ground [m/s] along GCrs [deg clockwise from north]; VZ [m/s] is down.
+    crs = np.radians([r["GCrs"] for r in gps])
+    spd = np.array([r["Spd"] for r in gps])
+    np.testing.assert_allclose(v.column("east"), spd * np.sin(crs), atol=1e-6)
+    np.testing.assert_allclose(v.column("north"), spd * np.cos(crs), atol=1e-6)
+    np.testing.assert_allclose(v.column("up"), [-r["VZ"] for r in gps], atol=1e-6)
+    np.testing.assert_allclose(np.hypot(v.column("east"), v.column("north")), spd, atol=1e-6)
+
+
+def _velocity_flight(path: Path, rng: np.random.Generator, raw_only: bool = False):
+    """5 Hz fixes with known NED velocities [m/s]; ``raw_only``: GPS_RAW_INT alone."""
+    n = 40
+    t = T0 + np.arange(n) * 0.2
+    vel_ned = rng.uniform(-8.0, 8.0, (n, 3))
+    with TlogWriter(path) as w:
+        w.home(t[0], *HOME)
+        for i in range(n):
+            w.gps(t[i], HOME[0], HOME[1] + 1e-6 * i, HOME[2], 0.0, vel_ned=tuple(vel_ned[i]))
+    if raw_only:  # drop the GLOBAL_POSITION_INT frames (msgid 33) by rewriting the records
+        from pymavlink import mavutil
+
+        keep = bytearray()
+        conn = mavutil.mavlogfile(str(path))
+        while (m := conn.recv_msg()) is not None:
+            if m.get_type() != "GLOBAL_POSITION_INT":
+                keep += int(m._timestamp * 1e6).to_bytes(8, "big") + m.get_msgbuf()
+        conn.close()
+        path.write_bytes(bytes(keep))
+    return t, vel_ned
+
+
+def test_tlog_gps_velocity_units_against_pymavlink_decode(tmp_path, rng):
+    from pymavlink import mavutil
+
+    path = tmp_path / "telemetry.tlog"
+    t, vel_ned = _velocity_flight(path, rng)
+    v = load_telemetry(path).gps_velocity
+    assert v is not None and v.columns == GPS_VELOCITY_COLUMNS and len(v) == len(t)
+    np.testing.assert_allclose(v.t, t, atol=5e-6)
+    # Independently: pymavlink's own decode of GLOBAL_POSITION_INT, vx/vy/vz in cm/s NED.
+    conn = mavutil.mavlogfile(str(path))
+    raw = []
+    while (m := conn.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        raw.append((m.vx, m.vy, m.vz))
+    conn.close()
+    raw_ned = np.array(raw, float) / 100.0
+    np.testing.assert_allclose(raw_ned, vel_ned, atol=0.006)  # cm/s integers
+    np.testing.assert_allclose(v.values, raw_ned[:, [1, 0, 2]] * [1.0, 1.0, -1.0], atol=1e-12)
+
+
+def test_tlog_gps_velocity_from_gps_raw_int_is_horizontal(tmp_path, rng):
+    path = tmp_path / "telemetry.tlog"
+    t, vel_ned = _velocity_flight(path, rng, raw_only=True)
+    tel = load_telemetry(path)
+    v = tel.gps_velocity
+    assert tel.gps is not None and v is not None and len(v) == len(t)
+    # vel [cm/s] and cog [cdeg]: course resolution 0.01° at up to ~11 m/s.
+    np.testing.assert_allclose(v.column("east"), vel_ned[:, 1], atol=0.01)
+    np.testing.assert_allclose(v.column("north"), vel_ned[:, 0], atol=0.01)
+    assert np.all(np.isnan(v.column("up")))
