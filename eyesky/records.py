@@ -561,11 +561,33 @@ class RelativePose:
 
 
 @dataclass(frozen=True)
+class VelocityFix:
+    """One GPS velocity fix: its video time ``time`` [s] and ``world_v`` (3,) [m/s] in the ENU
+    world; ``world_v[2]`` (up) is NaN where the log has no vertical speed."""
+
+    time: float
+    world_v: Array
+
+    def to_json(self) -> list[Any]:
+        return [self.time, *(None if not math.isfinite(x) else float(x) for x in self.world_v)]
+
+    @classmethod
+    def from_json(cls, a: Any, what: str = "gps_velocity") -> VelocityFix:
+        """From ``[time, east, north, up]`` (null: NaN); ValueError naming a bad entry."""
+        v = _json_floats(a, (4,), what)
+        if not math.isfinite(v[0]):
+            raise ValueError(f"{what}: expected a finite time, got null")
+        return cls(float(v[0]), v[1:4])
+
+
+@dataclass(frozen=True)
 class FrameMeasurements:
     """Everything measured at one frame (video time ``time`` [s]).
 
     ``world_R_cam``: (3, 3) camera orientation from the logged attitude and the mount, or None.
     ``baro_alt``: barometric height above its zero [m] or None.  ``gps_enu``: (3,) [m] or None.
+    ``gps_velocity``: the GPS velocity fixes since the previous frame (each fix is in one
+    frame only: :func:`eyesky.io.flight.velocity_fixes_at_frames`).
     """
 
     frame: int
@@ -576,6 +598,7 @@ class FrameMeasurements:
     tracks: tuple[TrackObservation, ...] = ()
     vo: RelativePose | None = None
     ground: tuple[GroundObservation, ...] = field(default_factory=tuple)
+    gps_velocity: tuple[VelocityFix, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -587,6 +610,7 @@ class FrameMeasurements:
             "tracks": [t.to_json() for t in self.tracks],
             "vo": None if self.vo is None else self.vo.to_json(),
             "ground": [g.to_json() for g in self.ground],
+            "gps_velocity": [v.to_json() for v in self.gps_velocity],
         }
 
     @classmethod
@@ -614,6 +638,10 @@ class FrameMeasurements:
             ground=tuple(
                 GroundObservation.from_json(g, f"ground[{i}]")
                 for i, g in enumerate(_json_list(d, "ground"))
+            ),
+            gps_velocity=tuple(
+                VelocityFix.from_json(v, f"gps_velocity[{i}]")
+                for i, v in enumerate(_json_list(d, "gps_velocity"))
             ),
         )
 

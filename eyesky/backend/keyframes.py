@@ -8,7 +8,8 @@ move smoothly over a tenth of a second, so the graph gets states only at *keyfra
 - the VO between consecutive frames is composed into one relative pose between keyframes,
   its covariance carried along (``Σ_ac = Ad(T_bc⁻¹) Σ_ab Ad(T_bc⁻¹)ᵀ + Σ_bc``, gtsam's right
   perturbation);
-- telemetry and tracked boxes are taken at the keyframe itself;
+- telemetry and tracked boxes are taken at the keyframe itself, except the GPS velocity fixes,
+  each in one frame only: a keyframe carries every fix since the previous keyframe;
 - the last frame of a flight is a keyframe too;
 - every frame between two final keyframes is output by interpolation: the camera pose along the
   geodesic between the two keyframe poses, each object between its two keyframe states (or
@@ -23,7 +24,7 @@ from dataclasses import dataclass, replace
 import gtsam
 import numpy as np
 
-from eyesky.records import Array, FrameMeasurements, RelativePose
+from eyesky.records import Array, FrameMeasurements, RelativePose, VelocityFix
 
 
 def compose_relative(a: RelativePose, b: RelativePose) -> RelativePose:
@@ -48,8 +49,10 @@ class Keyframer:
     _vo: RelativePose | None = None
     _vo_broken: bool = False
     _held: FrameMeasurements | None = None  # the last frame pushed, if it was not a keyframe
+    _fixes: tuple[VelocityFix, ...] = ()  # GPS velocity fixes since the last keyframe
 
     def push(self, m: FrameMeasurements) -> FrameMeasurements | None:
+        self._fixes += m.gps_velocity
         if self._last_time is not None:
             if m.vo is None:
                 self._vo_broken = True  # a gap in VO: no relative pose across it
@@ -67,8 +70,10 @@ class Keyframer:
 
     def _key(self, m: FrameMeasurements) -> FrameMeasurements:
         vo = None if self._vo_broken else self._vo
+        fixes = self._fixes
         self._last_time, self._vo, self._vo_broken, self._held = m.time, None, False, None
-        return replace(m, vo=vo)
+        self._fixes = ()
+        return replace(m, vo=vo, gps_velocity=fixes)
 
     def close(self) -> FrameMeasurements | None:
         """At the end of the flight: the last frame as a keyframe, if it was not one (so the

@@ -146,4 +146,5 @@ class Frontend:
             ),
             vo=ctx.vo,
             ground=ctx.ground,
+            gps_velocity=tel.gps_velocity[i] if tel.gps_velocity else (),
         )

@@ -13,7 +13,16 @@ import numpy as np
 from eyesky.config import from_dict, load_yaml
 from eyesky.errors import FlightError
 from eyesky.frames import world_R_cam
-from eyesky.records import Array, Boxes, Camera, CameraState, Mount, Telemetry
+from eyesky.records import (
+    Array,
+    Boxes,
+    Camera,
+    CameraState,
+    Mount,
+    Telemetry,
+    TimeSeries,
+    VelocityFix,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -264,7 +273,8 @@ class FrameTelemetry:
 
     Frame ``k`` (1-based) is row ``k - 1``.  ``times``: (N,) video time [s] (the log time is
     ``first_frame_time + times``); ``attitude``: (N, 3) roll, pitch, yaw [rad]; ``baro_alt``:
-    (N,) [m]; ``gps_enu``: (N, 3) [m]; NaN where the log has no sample.
+    (N,) [m]; ``gps_enu``: (N, 3) [m]; NaN where the log has no sample.  ``gps_velocity``:
+    per row, the GPS velocity fixes since the previous frame (each fix once; empty: none).
     """
 
     times: Array
@@ -272,6 +282,7 @@ class FrameTelemetry:
     baro_alt: Array
     gps_enu: Array
     mount: Mount
+    gps_velocity: tuple[tuple[VelocityFix, ...], ...] = ()
 
     def __len__(self) -> int:
         return len(self.times)
@@ -286,6 +297,27 @@ class FrameTelemetry:
         return np.flatnonzero(
             ~np.isfinite(self.baro_alt) | ~np.all(np.isfinite(self.attitude), axis=1)
         )
+
+
+def velocity_fixes_at_frames(
+    gps_velocity: TimeSeries | None, log_times: Array
+) -> tuple[tuple[VelocityFix, ...], ...]:
+    """Each GPS velocity fix given to one frame only: the first whose log time is at or after
+    the fix (fixes before the first frame or after the last are dropped).
+
+    ``log_times``: (N,) the frames' times on the log's clock [s], increasing; video time is
+    log time minus ``log_times[0]``.  Returns N tuples of fixes, in time order.
+    """
+    if gps_velocity is None or not len(gps_velocity) or not len(log_times):
+        return ((),) * len(log_times)
+    out: list[list[VelocityFix]] = [[] for _ in range(len(log_times))]
+    cols = [gps_velocity.columns.index(c) for c in ("east", "north", "up")]
+    t0 = float(log_times[0])
+    idx = np.searchsorted(np.asarray(log_times, float), gps_velocity.t, side="left")
+    for j in np.flatnonzero((gps_velocity.t >= t0) & (idx < len(log_times))):
+        v = gps_velocity.values[j, cols]
+        out[int(idx[j])].append(VelocityFix(float(gps_velocity.t[j]) - t0, v.copy()))
+    return tuple(tuple(x) for x in out)
 
 
 def frame_telemetry(flight: Flight, n_frames: int, fps: float) -> FrameTelemetry:
@@ -304,4 +336,5 @@ def frame_telemetry(flight: Flight, n_frames: int, fps: float) -> FrameTelemetry
         gps = tel.gps.at(log_t)[:, idx]
     else:
         gps = np.full((n, 3), np.nan)
-    return FrameTelemetry(times, att, baro, gps, mount_of(flight.manifest))
+    vel = velocity_fixes_at_frames(tel.gps_velocity, log_t)
+    return FrameTelemetry(times, att, baro, gps, mount_of(flight.manifest), vel)
