@@ -1,7 +1,7 @@
 """GTSAM factors of eyesky, one module per factor (importable as ``eyesky.factors``).
 
 Each module has a pure ``residual(...) -> (r, jacobians)`` with analytic Jacobians ``res_D_x``
-on gtsam's tangent spaces, and a ``make_..._factor`` constructor.  All but one return gtsam
+on gtsam's tangent spaces, and a ``make_..._factor`` constructor.  Most return gtsam
 built-ins (C++, no Python callback):
 
 =====================  ========================================  ===========================
@@ -10,6 +10,9 @@ module                 factor                                    keys
 ``vo``                 ``BetweenFactorPose3``                    Pose3, Pose3
 ``baro``               ``BarometricFactor`` (+ bias priors)      Pose3, double
 ``attitude``           ``PriorFactorPose3``, rank-3 noise        Pose3
+``compass``            ``BetweenFactorPose3``, rank-3 noise      Pose3 (compass frame), Pose3
+                       (attitude with a yaw-bias state)
+``gps_velocity``       ``CustomFactor``                          Pose3, Pose3
 ``gps``                ``GPSFactor``, robust noise               Pose3
 ``plane``              ``OrientedPlane3Factor``                  Pose3, OrientedPlane3
 ``footpoint``          ``GenericProjectionFactorCal3_S2``        Pose3, Point3
@@ -33,8 +36,15 @@ from __future__ import annotations
 
 from .attitude import make_attitude_factor
 from .baro import make_baro_factor, make_bias_prior, make_bias_walk, pressure_kpa_for_height
+from .compass import (
+    compass_frame,
+    make_compass_attitude_factor,
+    make_compass_prior,
+    yaw_bias_of,
+)
 from .footpoint import calibration, make_footpoint_factor
 from .gps import make_gps_factor
+from .gps_velocity import make_gps_velocity_factor
 from .ground_frame import (
     make_gauge_prior,
     make_ground_observation_factor,
@@ -48,6 +58,7 @@ from .vo import make_vo_factor
 __all__ = [
     "Q_DEFAULTS",
     "calibration",
+    "compass_frame",
     "make_attitude_factor",
     "make_gauge_prior",
     "make_ground_observation_factor",
@@ -55,8 +66,11 @@ __all__ = [
     "make_baro_factor",
     "make_bias_prior",
     "make_bias_walk",
+    "make_compass_attitude_factor",
+    "make_compass_prior",
     "make_footpoint_factor",
     "make_gps_factor",
+    "make_gps_velocity_factor",
     "make_linear_point_on_plane_factor",
     "make_motion_factor",
     "make_plane_factor",
@@ -65,4 +79,5 @@ __all__ = [
     "pressure_kpa_for_height",
     "process_covariance",
     "q_for",
+    "yaw_bias_of",
 ]
