@@ -132,7 +132,22 @@ estimator:               # the joint estimator (localizer.method: joint)
   sigma_baro_bias: 0.3   # prior on the barometer bias at the start [m]
   baro_bias_rate: 0.05   # bias random walk [m/sqrt(s)]
   sigma_tilt_deg: 0.5    # logged roll/pitch + gimbal: camera tilt noise [deg]
-  sigma_yaw_deg: 5.0     # compass heading noise [deg] (weak: compasses lie)
+  sigma_yaw_deg: 5.0     # compass heading noise [deg] per keyframe without yaw_bias (weak:
+                         #   compasses lie, by a bias that is then modelled as noise)
+  yaw_bias: true         # the compass's yaw bias as one state for the flight: each keyframe's
+                         #   heading is measured about it (false: sigma_yaw_deg, no state)
+  sigma_yaw_bias_deg: 10.0  # prior on the yaw bias [deg]
+  sigma_yaw_white_deg: 1.0  # heading noise about the bias, per keyframe [deg]
+  gps_velocity: true     # GPS velocity between keyframes, each fix once (with VO it sees the
+                         #   camera's heading, so the yaw bias)
+  gps_velocity_sigma: 0.15          # GPS velocity noise east/north [m/s] (Huber-robust)
+  gps_velocity_sigma_vertical: 0.3  # ... and up [m/s]
+  gps_velocity_span_s: 1.0  # each fix on the motion between the keyframes this far apart about
+                            #   it [s]: long against the VO's per-frame noise, centred on the fix
+  gps_velocity_accel: 2.0  # the fix is instantaneous, the factor a mean over the keyframe
+                           #   interval: noise grows by this [m/s²] times the fix's distance
+                           #   from the interval's middle [s]
+  gps_velocity_robust_k: 2.0  # Huber threshold on GPS velocity (whitened)
   gps_sigma_horizontal: 2.5  # GPS noise east/north [m] (Huber-robust)
   gps_sigma_vertical: 5.0    # GPS noise up [m] (the barometer carries height)
   telemetry_delta_rot: 0.01    # without VO: frame-to-frame attitude change noise [rad]

@@ -718,6 +718,7 @@ class FrameEstimate:
     world_T_cam: Array | None  # (4, 4)
     objects: tuple[ObjectState, ...]
     ground: tuple[GroundPlane, ...] = ()
+    yaw_bias: float | None = None  # the compass's yaw bias [rad] as estimated then, or None
 
 
 @dataclass(frozen=True)
@@ -728,3 +729,4 @@ class EstimatorSummary:
     vo_rejected: int
     update_ms_median: float | None
     update_ms_p99: float | None
+    yaw_bias_deg: float | None = None  # the compass's yaw bias as estimated (logged − true)

@@ -25,7 +25,20 @@ class EstimatorConfig:
     sigma_baro_bias: float = 0.3
     baro_bias_rate: float = 0.05
     sigma_tilt_deg: float = 0.5
-    sigma_yaw_deg: float = 5.0
+    sigma_yaw_deg: float = 5.0  # the heading prior per keyframe without a yaw-bias state
+    # The compass's yaw bias as one state for the flight (eyesky.factors.compass): each
+    # keyframe's heading is then measured about the bias, with the compass's white noise.
+    yaw_bias: bool = True
+    sigma_yaw_bias_deg: float = 10.0  # prior on the bias
+    sigma_yaw_white_deg: float = 1.0  # heading noise per keyframe about the bias
+    # GPS velocity between keyframes (eyesky.factors.gps_velocity), each fix used once: with
+    # VO it sees the camera's heading, so the yaw bias.
+    gps_velocity: bool = True
+    gps_velocity_sigma: float = 0.15  # [m/s] horizontal
+    gps_velocity_sigma_vertical: float = 0.3  # [m/s]
+    gps_velocity_span_s: float = 1.0  # [s] between the keyframes about each fix
+    gps_velocity_accel: float = 2.0  # [m/s²]: the fix is not at the interval's middle
+    gps_velocity_robust_k: float = 2.0  # Huber threshold [whitened σ]
     gps_sigma_horizontal: float = 2.5
     gps_sigma_vertical: float = 5.0
     telemetry_delta_rot: float = 0.01

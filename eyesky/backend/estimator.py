@@ -2,9 +2,11 @@
 
 Every frame adds (see :mod:`eyesky.factors`):
 
-- camera ``X(k)``: attitude prior (logged attitude + mount; weak yaw), barometer height with a
-  random-walk bias ``B(k)``, GPS (robust), and either the VO relative pose from ``X(k-1)`` or,
-  without VO, a weak kinematic prior (bounded speed and turn rate);
+- camera ``X(k)``: attitude prior (logged attitude + mount) through the compass frame ``C()``,
+  one state for the flight whose yaw is the compass's bias (``yaw_bias``; else a weak yaw
+  prior), barometer height with a random-walk bias ``B(k)``, GPS (robust), GPS velocity
+  between ``X(k-1)`` and ``X(k)`` (each fix once), and either the VO relative pose from
+  ``X(k-1)`` or, without VO, a weak kinematic prior (bounded speed and turn rate);
 - ground ``G(r)`` (a frame per local ground region): plane observations from the depth
   frontend; the take-off region is anchored by the barometer's zero (the ground at take-off);
 - each tracked box: a new object state ``P/Q/V(n)``; the footpoint factor (the box's
@@ -25,6 +27,7 @@ import logging
 import math
 import time
 from array import array
+from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
@@ -34,7 +37,7 @@ import numpy as np
 from eyesky import factors
 from eyesky.backend.config import EstimatorConfig
 from eyesky.backend.keyframes import Keyframer, interpolate_pose
-from eyesky.backend.keys import B, G, P, Q, V, X
+from eyesky.backend.keys import B, C, G, P, Q, V, X
 from eyesky.records import (
     Array,
     Camera,
@@ -45,6 +48,7 @@ from eyesky.records import (
     GroundPlane,
     ObjectState,
     TrackObservation,
+    VelocityFix,
 )
 
 logger = logging.getLogger(__name__)
@@ -74,6 +78,9 @@ class _Stats:
     recoveries: int = 0
     missing_covariances: int = 0
     skipped_observations: int = 0
+    # The yaw bias [rad] after each keyframe update, and the keyframe's video time [s].
+    yaw_bias_t: array = field(default_factory=lambda: array("d"))
+    yaw_bias: array = field(default_factory=lambda: array("d"))
 
 
 def _brief(e: Exception) -> str:
@@ -130,6 +137,10 @@ class _Builder:
         self.region_obs: dict[int, int] = {}  # region -> plane observations accepted
         self.stats_skipped = 0  # footpoints whose ray met no ground (no state made)
         self.stats_gated = 0  # detections too far from their track's prediction to link
+        self.stats_velocity = 0  # GPS velocity fixes used
+        self.keys: deque[tuple[int, float]] = deque()  # recent keyframes (frame, time)
+        self.fixes: list[VelocityFix] = []  # GPS velocity fixes waiting for their span's end
+        self.compass_added = False
 
     def build(
         self, m: FrameMeasurements, est: gtsam.Values, alive: Callable[[int], bool]
@@ -154,8 +165,13 @@ class _Builder:
             dt = max(t - self.prev[1], 1e-3)
 
         # --- camera ----------------------------------------------------------------------
+        compass = self._compass(est, new, graph, stamps, t) if cfg.yaw_bias else None
         if m.world_R_cam is not None:
             R = gtsam.Rot3(m.world_R_cam)
+            if compass is not None:
+                # The logged attitude turned by the yaw bias as estimated so far: the guess,
+                # and the frame the telemetry's motion is expressed in without VO.
+                R = compass.rotation().compose(R)
         elif prev_pose is not None:
             R = prev_pose.rotation()
         else:
@@ -216,14 +232,7 @@ class _Builder:
                 )
             )
         if m.world_R_cam is not None:
-            graph.add(
-                factors.make_attitude_factor(
-                    X(k),
-                    m.world_R_cam,
-                    math.radians(cfg.sigma_tilt_deg),
-                    math.radians(cfg.sigma_yaw_deg),
-                )
-            )
+            self._add_attitude(k, m.world_R_cam, graph)
         if m.baro_alt is not None:
             b_prev = None
             if self.prev is not None and alive(B(self.prev[0])):
@@ -262,6 +271,8 @@ class _Builder:
                     gtsam.noiseModel.Gaussian.SqrtInformation(np.diag([100.0, 100.0, 0.0])),
                 )
             )
+        if cfg.gps_velocity:
+            self._add_gps_velocities(k, t, m.gps_velocity, graph, alive)
         if prev_pose is not None and dt is not None:
             if vo is not None:
                 graph.add(
@@ -347,6 +358,108 @@ class _Builder:
         for o in m.tracks:
             self._add_object(o, k, t, X_init, est, new, graph, stamps, alive)
         return graph, new, stamps
+
+    def _compass(
+        self,
+        est: gtsam.Values,
+        new: gtsam.Values,
+        graph: gtsam.NonlinearFactorGraph,
+        stamps: dict[int, float],
+        t: float,
+    ) -> gtsam.Pose3:
+        """The compass frame's current estimate; made (with its prior) the first time.  It is
+        stamped at every update, so the fixed-lag smoother never marginalises it."""
+        stamps[C()] = t
+        if new.exists(C()):
+            return new.atPose3(C())
+        if self.compass_added and est.exists(C()):
+            return est.atPose3(C())
+        carried = self.carry.pop(C(), None)  # (frame, yaw sigma [rad]) after a solver failure
+        if carried is not None:
+            frame, sigma = carried
+            bias = factors.yaw_bias_of(frame)
+        else:
+            bias, sigma = 0.0, math.radians(self.cfg.sigma_yaw_bias_deg)
+        graph.add(factors.make_compass_prior(C(), sigma, bias))
+        new.insert(C(), factors.compass_frame(bias))
+        self.compass_added = True
+        return new.atPose3(C())
+
+    def _add_attitude(self, k: int, world_R_cam: Array, graph: gtsam.NonlinearFactorGraph) -> None:
+        """The logged attitude: about the compass frame (the bias a state), or a plain prior."""
+        cfg = self.cfg
+        tilt = math.radians(cfg.sigma_tilt_deg)
+        if cfg.yaw_bias:
+            graph.add(
+                factors.make_compass_attitude_factor(
+                    C(), X(k), world_R_cam, tilt, math.radians(cfg.sigma_yaw_white_deg)
+                )
+            )
+        else:
+            graph.add(
+                factors.make_attitude_factor(
+                    X(k), world_R_cam, tilt, math.radians(cfg.sigma_yaw_deg)
+                )
+            )
+
+    def _add_gps_velocities(
+        self,
+        k: int,
+        t: float,
+        fixes: tuple[VelocityFix, ...],
+        graph: gtsam.NonlinearFactorGraph,
+        alive: Callable[[int], bool],
+    ) -> None:
+        """Each GPS velocity fix, once, on the motion between the keyframes about
+        ``gps_velocity_span_s / 2`` before and after it (added when the later one comes).
+
+        A span centred on the fix: the mean velocity over it is the fix's to second order,
+        and over a long span the VO's per-frame translation noise is small against the
+        distance flown, so the fix measures the camera's heading (0.1 s: the VO's noise,
+        ~1.5° of direction per keyframe in the oracle benchmark, was the larger error)."""
+        half = 0.5 * self.cfg.gps_velocity_span_s
+        self.keys.append((k, t))
+        while self.keys and self.keys[0][1] < t - 2.0 * half - 1.0:
+            self.keys.popleft()
+        self.fixes.extend(f for f in fixes if np.all(np.isfinite(f.world_v[:2])))
+        tol = 0.5 * self.cfg.keyframe_interval_s
+        waiting = []
+        for fix in self.fixes:
+            if t < fix.time + half - tol:
+                waiting.append(fix)
+                continue
+            before = [(a, ta) for a, ta in self.keys if ta < t - 1e-3 and alive(X(a))]
+            if before:
+                a, ta = min(before, key=lambda kt: abs(kt[1] - (fix.time - half)))
+                self._add_gps_velocity(a, ta, k, t, fix, graph)
+        self.fixes = waiting
+
+    def _add_gps_velocity(
+        self,
+        a: int,
+        t_a: float,
+        b: int,
+        t_b: float,
+        fix: VelocityFix,
+        graph: gtsam.NonlinearFactorGraph,
+    ) -> None:
+        """One GPS velocity fix on the motion between keyframes a and b.  The fix is at one
+        instant, the factor is the mean over [t_a, t_b]: their difference, the acceleration
+        times the fix's distance from the middle, is added to the noise."""
+        cfg = self.cfg
+        off = cfg.gps_velocity_accel * abs(fix.time - 0.5 * (t_a + t_b))
+        graph.add(
+            factors.make_gps_velocity_factor(
+                X(a),
+                X(b),
+                t_b - t_a,
+                fix.world_v,
+                math.hypot(cfg.gps_velocity_sigma, off),
+                math.hypot(cfg.gps_velocity_sigma_vertical, off),
+                cfg.gps_velocity_robust_k,
+            )
+        )
+        self.stats_velocity += 1
 
     def _init_region(
         self,
@@ -530,7 +643,7 @@ def _interpolated(m: FrameMeasurements, a: FrameEstimate, b: FrameEstimate | Non
             p, v, cov = np.full(3, np.nan), np.full(3, np.nan), None
         rng = float(np.linalg.norm(p - c)) if c is not None and np.all(np.isfinite(p)) else math.nan
         out.append(ObjectState(o.id, o.category, p, cov, v, rng, o.ltwh, o.score))
-    return FrameEstimate(m.frame, m.time, pose, tuple(out), a.ground)
+    return FrameEstimate(m.frame, m.time, pose, tuple(out), a.ground, a.yaw_bias)
 
 
 class _LiveEstimate:
@@ -665,6 +778,7 @@ class Estimator:
             self._set_lag(km.time)
             self._smoother.update(graph, new, stamps)
             self._est = _LiveEstimate(self._smoother)
+            self._record_yaw_bias(km.time)
         except RuntimeError as e:
             logger.warning(
                 "frame %d: the solver failed (%s); re-initialising the window",
@@ -683,6 +797,19 @@ class Estimator:
         self._record(tic)
         return out
 
+    @property
+    def yaw_bias(self) -> float | None:
+        """The compass's yaw bias [rad] as estimated now (logged yaw − true yaw), or None."""
+        if not self.cfg.yaw_bias or not self._est.exists(C()):
+            return None
+        return factors.yaw_bias_of(self._est.atPose3(C()))
+
+    def _record_yaw_bias(self, t: float) -> None:
+        b = self.yaw_bias
+        if b is not None:
+            self.stats.yaw_bias_t.append(t)
+            self.stats.yaw_bias.append(b)
+
     def _record(self, tic: float) -> None:
         dt = time.perf_counter() - tic
         self.stats.update_s.append(dt)
@@ -694,6 +821,12 @@ class Estimator:
         for r in self._builder.regions:
             if self._est.exists(G(r)):
                 carry[G(r)] = self._est.atPose3(G(r))
+        if self._est.exists(C()):  # the yaw bias is kept, with what is known of it
+            try:
+                sigma = math.sqrt(float(self._smoother.marginalCovariance(C())[2, 2]))
+            except (RuntimeError, IndexError, ValueError):
+                sigma = math.radians(self.cfg.sigma_yaw_white_deg)
+            carry[C()] = (self._est.atPose3(C()), max(sigma, math.radians(0.1)))
         self._vo_rejected_before += self._builder.stats_vo_rejected
         builder = _Builder(self.camera, self.cfg)
         builder.next_state = self._builder.next_state
@@ -777,6 +910,7 @@ class Estimator:
             None if pose is None else _pose_matrix(pose),
             _object_states(m, self._builder, self._est, pose, cov.get),
             ground,
+            self.yaw_bias,
         )
         for o in m.tracks:
             self._builder.state_of.pop((m.frame, o.id), None)
@@ -806,6 +940,7 @@ class Estimator:
             try:
                 self._smoother.update(graph, new, stamps)
                 self._est = _LiveEstimate(self._smoother)
+                self._record_yaw_bias(km.time)
                 self._pending[-1] = (self._pending[-1][0], True)
             except RuntimeError as e:  # it stays a frame between keyframes: extrapolated
                 logger.warning("frame %d: the solver failed (%s)", km.frame, _brief(e))
@@ -915,6 +1050,7 @@ def batch_estimate(
             None if pose is None else _pose_matrix(pose),
             _object_states(m, builder, est, pose, cov),
             ground,
+            factors.yaw_bias_of(est.atPose3(C())) if est.exists(C()) else None,
         )
         out.extend(emitter.key(fe))
     return out + emitter.flush()

@@ -2,6 +2,8 @@
 
 - ``X(k)``: ``world_T_cam`` (Pose3) at frame k.     - ``B(k)``: barometer bias (double) at k.
 - ``G(r)``: ``ground_T_world`` (Pose3) of ground region r (see ``eyesky.factors.ground_frame``).
+- ``C()``: ``world_T_compass`` (Pose3), the compass frame: its yaw is the compass's yaw bias
+  (one for the flight, see ``eyesky.factors.compass``).
 - ``P(n)``, ``Q(n)``, ``V(n)``: object state n: world ground point, the same point in its
   ground frame, world velocity (Point3 each).  n counts object states over the whole run.
 """
@@ -17,6 +19,10 @@ def X(k: int) -> int:
 
 def B(k: int) -> int:
     return symbol("b", k)
+
+
+def C(i: int = 0) -> int:
+    return symbol("c", i)
 
 
 def G(r: int) -> int:

@@ -17,6 +17,7 @@ partial flush after a failure: what can still be estimated from the frames measu
 from __future__ import annotations
 
 import logging
+import math
 from typing import Literal, Protocol
 
 import numpy as np
@@ -132,6 +133,7 @@ class OnlineLocalizer:
             vo_rejected=self.estimator.vo_rejected,
             update_ms_median=float(np.median(upd)) if len(upd) else None,
             update_ms_p99=float(np.percentile(upd, 99)) if len(upd) else None,
+            yaw_bias_deg=None if (b := self.estimator.yaw_bias) is None else math.degrees(b),
         )
 
 

@@ -11,7 +11,14 @@ import math
 import numpy as np
 
 from eyesky.frames import world_R_cam
-from eyesky.records import Camera, FrameMeasurements, GroundObservation, TrackObservation
+from eyesky.records import (
+    Camera,
+    FrameMeasurements,
+    GroundObservation,
+    RelativePose,
+    TrackObservation,
+    VelocityFix,
+)
 
 CAMERA = Camera.from_hfov(960, 540, 75.0)
 
@@ -30,6 +37,11 @@ def world(
     plane_noise_deg: float = 0.0,
     plane_height_noise: float = 0.0,
     accel_psd: float = 0.0,
+    yaw_bias_deg: float = 0.0,
+    yaw_noise_deg: float = 0.0,
+    vo_noise: tuple[float, float] | None = None,
+    gps_velocity_hz: float = 0.0,
+    gps_velocity_noise: float = 0.1,
 ):
     """Returns (measurements, truth) where truth[frame] = (world_T_cam, {id: world_p}).
 
@@ -40,6 +52,11 @@ def world(
     plane observation's normal (per tangent axis) and ``plane_height_noise`` [m] on its height.
     Objects move at constant velocity, or with ``accel_psd`` > 0 [m²/s³] under white
     acceleration of that power spectral density (east and north; the motion factor's model).
+
+    ``yaw_bias_deg``: the logged yaw is the true yaw plus this (a compass's bias), and white
+    ``yaw_noise_deg``.  ``vo_noise``: (rot [rad], trans [m]) per frame: VO from the true poses.
+    ``gps_velocity_hz``: GPS velocity fixes at this rate (white ``gps_velocity_noise`` [m/s]),
+    each in the first frame at or after it.
     """
     meas, truth = [], {}
     starts = rng.uniform([-12, 25], [12, 40], (objects, 2))
@@ -52,6 +69,11 @@ def world(
     # GPS error as receivers have it: slowly varying (Gauss-Markov, tau = 20 s), not white.
     gps_err = np.zeros(3)
     a = math.exp(-1.0 / (fps * gps_tau_s)) if gps_tau_s > 0 else 0.0
+    prev_T = None
+    fix_times = (
+        np.arange(0.0, frames / fps, 1.0 / gps_velocity_hz) + 0.013 if gps_velocity_hz else []
+    )
+    fix_times = list(fix_times)
     for k in range(1, frames + 1):
         t = (k - 1) / fps
         yaw = 0.1 * t
@@ -84,11 +106,16 @@ def world(
                 gps_err = rng.normal(0, gps_noise, 3)
             gps_err = a * gps_err + rng.normal(0, gps_noise * math.sqrt(1 - a * a), 3)
         Rm = R
+        if yaw_bias_deg or yaw_noise_deg:
+            white = rng.normal(0, yaw_noise_deg) if yaw_noise_deg else 0.0
+            noisy = yaw + math.radians(yaw_bias_deg + white)
+            Rm = world_R_cam(0, 0, noisy, 0, math.radians(-45), 0)
         if tilt_noise_deg:
             from scipy.spatial.transform import Rotation
 
             Rm = (
-                Rotation.from_rotvec(rng.normal(0, math.radians(tilt_noise_deg), 3)).as_matrix() @ R
+                Rotation.from_rotvec(rng.normal(0, math.radians(tilt_noise_deg), 3)).as_matrix()
+                @ Rm
             )
         n_w = np.array([0.0, -s, 1.0]) / math.hypot(1.0, s)
         ground = ()
@@ -114,6 +141,32 @@ def world(
                 gps_enu=c + gps_err,
                 tracks=tuple(tracks),
                 ground=ground,
+                vo=_vo(prev_T, T, vo_noise, rng),
+                gps_velocity=tuple(
+                    VelocityFix(
+                        fix_times.pop(0),
+                        np.array([3.0, 1.0, 0.0]) + rng.normal(0, gps_velocity_noise, 3),
+                    )
+                    for _ in range(sum(f <= t + 1e-9 for f in fix_times))
+                ),
             )
         )
+        prev_T = T
     return meas, truth
+
+
+def _vo(
+    prev_T: np.ndarray | None,
+    T: np.ndarray,
+    noise: tuple[float, float] | None,
+    rng: np.random.Generator,
+) -> RelativePose | None:
+    """The true relative pose from ``prev_T`` to ``T`` times Exp(ξ), ξ ~ N(0, diag(σ²))."""
+    if noise is None or prev_T is None:
+        return None
+    import gtsam
+
+    rel = gtsam.Pose3(prev_T).between(gtsam.Pose3(T))
+    sig = np.r_[np.full(3, noise[0]), np.full(3, noise[1])]
+    noisy = rel.compose(gtsam.Pose3.Expmap(rng.normal(0, sig)))
+    return RelativePose(np.asarray(noisy.matrix(), float), np.diag(sig**2))
