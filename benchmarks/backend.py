@@ -2,6 +2,7 @@
 
     .venv/bin/python -m benchmarks.backend [--scenes campus grass basketball] [--seeds 0 1]
                                            [--frames 300] [--work DIR]
+                                           [--ablation yaw] [--no-crb] [--no-offline]
 
 Per scene and seed: simulate; run the flat-ground pipeline on the TNT tracks (``Det+Trk+Flat``,
 which also records the measurements; not the paper's ``Det+Flat_Ground_Asmp``, which is on raw
@@ -18,6 +19,12 @@ ground-truth object-frames that got a finite estimate: an error is only comparab
 rows at similar coverage), the ratio of the joint estimates to
 ``Det+Trk+Our_Ground_Est`` (target ≤ 0.6 in every bin), and the online update time per frame
 (median, p99; target 10 / 50 ms) against one batch solve of the same flight.
+
+``--ablation yaw``: the joint rows twice in the same run, on the same measurements: ``old``
+(``yaw_bias`` and ``gps_velocity`` off: a zero-mean heading prior per keyframe) and ``new``
+(both on), with each one's camera heading error, its yaw-bias error after 10 s of flight
+(against ``gt/scene.json``'s ``telemetry_truth.yaw_bias_rad``) and its update time; a table
+pooled over every scene and seed ends the report.
 """
 
 from __future__ import annotations
@@ -37,7 +44,7 @@ from eyesky.backend.estimator import (
     batch_estimate,
     batch_graph,
 )
-from eyesky.backend.keys import G, P, Q, V, X
+from eyesky.backend.keys import C, G, P, Q, V, X
 from eyesky.config import EstimatorConfig, FrontendConfig, PipelineConfig
 from eyesky.evaluation.localization import LocalizationResult, evaluate_localization
 from eyesky.evaluation.table2 import (
@@ -45,6 +52,7 @@ from eyesky.evaluation.table2 import (
     estimates_to_trajectory,
     per_frame_localize,
 )
+from eyesky.factors import compass_frame
 from eyesky.factors.ground_frame import plane_measurement
 from eyesky.io.detections import read_ground_truth, read_tracks
 from eyesky.io.flight import load_flight
@@ -80,7 +88,10 @@ def crb_ratios(
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = cams.world_R_cam[m.frame - 1], cams.world_p_cam[m.frame - 1]
         truth.update(X(m.frame), gtsam.Pose3(T))
-    terrain = Terrain.from_dict(json.loads((flight / "gt" / "scene.json").read_text())["terrain"])
+    scene = json.loads((flight / "gt" / "scene.json").read_text())
+    if truth.exists(C()):  # the compass frame at the true yaw bias
+        truth.update(C(), compass_frame(scene["telemetry_truth"]["yaw_bias_rad"]))
+    terrain = Terrain.from_dict(scene["terrain"])
     for r in bg.regions:
         if r == 0:
             continue
@@ -133,8 +144,34 @@ def _cells(r: LocalizationResult, relative: bool = False) -> list[str]:
     ]
 
 
+ABLATIONS = {
+    "yaw": {
+        "old": {"yaw_bias": False, "gps_velocity": False},
+        "new": {"yaw_bias": True, "gps_velocity": True},
+    }
+}
+
+
+def yaw_errors_deg(est: list[FrameEstimate], gt_cam: Trajectory) -> np.ndarray:
+    """Per estimated frame, the camera's heading error [deg] about world up (signed)."""
+    out = []
+    for f in est:
+        if f.world_T_cam is None or f.frame > len(gt_cam.t):
+            continue
+        R = f.world_T_cam[:3, :3] @ gt_cam.world_R_cam[f.frame - 1].T
+        out.append(math.degrees(math.atan2(R[1, 0], R[0, 0])))
+    return np.array(out)
+
+
 def run_one(
-    scene: str, seed: int, frames: int, work: Path, cfg: EstimatorConfig
+    scene: str,
+    seed: int,
+    frames: int,
+    work: Path,
+    cfg: EstimatorConfig,
+    variants: dict[str, dict[str, object]] | None = None,
+    crb: bool = True,
+    offline_too: bool = True,
 ) -> dict[str, object]:
     flight, run = work / f"{scene}-{seed}" / "flight", work / f"{scene}-{seed}" / "run"
     if not (flight / "flight.yaml").exists():
@@ -174,20 +211,60 @@ def run_one(
     rows["Det+Trk+Our_Ground_Est"] = score(
         estimates_to_boxes(per_frame), estimates_to_trajectory(per_frame)
     )
-    est = Estimator(fl.camera, cfg)
-    online: list[FrameEstimate] = []
-    for m in meas:
-        online += est.add_frame(m)
-    online += est.finish()
-    rows["Joint online"] = score(estimates_to_boxes(online), estimates_to_trajectory(online))
-    tic = time.perf_counter()
-    offline = batch_estimate(fl.camera, meas, cfg)
-    batch_s = time.perf_counter() - tic
-    rows["Joint offline"] = score(estimates_to_boxes(offline), estimates_to_trajectory(offline))
-    upd = np.array(est.stats.update_s) * 1e3
-    per_frame = np.array(est.stats.frame_s) * 1e3
-    crb_on, crb_off, n_crb = crb_ratios(fl.camera, meas, cfg, flight, online, offline, gt, fps)
+    import json
+
+    true_bias = json.loads((flight / "gt" / "scene.json").read_text())["telemetry_truth"][
+        "yaw_bias_rad"
+    ]
+    ablation: dict[str, dict[str, float]] = {}
+    for name, overrides in (variants or {"": {}}).items():
+        vcfg = dataclasses.replace(cfg, **overrides)  # type: ignore[arg-type]
+        tag = f" ({name})" if name else ""
+        est = Estimator(fl.camera, vcfg)
+        online: list[FrameEstimate] = []
+        for m in meas:
+            online += est.add_frame(m)
+        online += est.finish()
+        rows[f"Joint online{tag}"] = on = score(
+            estimates_to_boxes(online), estimates_to_trajectory(online)
+        )
+        batch_s = math.nan
+        offline: list[FrameEstimate] = []
+        if offline_too:
+            tic = time.perf_counter()
+            offline = batch_estimate(fl.camera, meas, vcfg)
+            batch_s = time.perf_counter() - tic
+            rows[f"Joint offline{tag}"] = score(
+                estimates_to_boxes(offline), estimates_to_trajectory(offline)
+            )
+        upd = np.array(est.stats.update_s) * 1e3
+        per_frame = np.array(est.stats.frame_s) * 1e3
+        bt, bv = np.asarray(est.stats.yaw_bias_t), np.asarray(est.stats.yaw_bias)
+        at10 = bv[np.searchsorted(bt, min(10.0, bt[-1]))] if len(bt) else math.nan
+        ablation[name] = {
+            "rel": on.relative.overall.mean,
+            "abs": on.absolute.overall.mean,
+            "off_rel": rows[f"Joint offline{tag}"].relative.overall.mean if offline else math.nan,
+            "off_abs": rows[f"Joint offline{tag}"].absolute.overall.mean if offline else math.nan,
+            "yaw": float(np.mean(np.abs(yaw_errors_deg(online, gt_cam)))),
+            "yaw_off": float(np.mean(np.abs(yaw_errors_deg(offline, gt_cam))))
+            if offline
+            else math.nan,
+            "bias_err_10s": abs(math.degrees(at10 - true_bias)) if len(bt) else math.nan,
+            "bias_err_end": abs(math.degrees(bv[-1] - true_bias)) if len(bt) else math.nan,
+            "median_ms": float(np.median(upd)),
+            "p99_ms": float(np.percentile(upd, 99)),
+        }
+    tel_yaw = float(np.mean(np.abs(yaw_errors_deg(per_frame_localize(fl.camera, meas), gt_cam))))
+    crb_on, crb_off, n_crb = (
+        crb_ratios(fl.camera, meas, vcfg, flight, online, offline, gt, fps)
+        if crb and offline
+        else (math.nan, math.nan, 0)
+    )
     return {
+        "ablation": ablation,
+        "telemetry_yaw": tel_yaw,
+        "true_bias_deg": math.degrees(true_bias),
         "rows": rows,
         "median_ms": float(np.median(upd)),
         "p99_ms": float(np.percentile(upd, 99)),
@@ -208,13 +285,20 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--work", default=None, help="folder for flights and runs (default: a temp dir)"
     )
+    ap.add_argument("--ablation", choices=sorted(ABLATIONS), default=None)
+    ap.add_argument("--no-crb", action="store_true", help="skip the Cramér–Rao bound")
+    ap.add_argument("--no-offline", action="store_true", help="skip the batch solve")
     args = ap.parse_args(argv)
+    variants = ABLATIONS[args.ablation] if args.ablation else None
+    pooled: dict[tuple[str, str], list[dict[str, float]]] = {}
     work = Path(args.work or tempfile.mkdtemp(prefix="eyesky-bench-"))
     cfg = dataclasses.replace(EstimatorConfig(), covariances=False)
     print(f"# backend benchmark ({work})\n")
     for scene in args.scenes:
         for seed in args.seeds:
-            r = run_one(scene, seed, args.frames, work, cfg)
+            r = run_one(
+                scene, seed, args.frames, work, cfg, variants, not args.no_crb, not args.no_offline
+            )
             rows: dict[str, LocalizationResult] = r["rows"]  # type: ignore[assignment]
             print(f"## {scene}, seed {seed}: 3D error [m], mean (std) [coverage], by true range\n")
             print("| method | overall | ≤10 m | 10–25 m | >25 m |\n|---|---|---|---|---|")
@@ -228,7 +312,7 @@ def main(argv: list[str] | None = None) -> None:
             for name, res in rows.items():
                 print(f"| {name} | " + " | ".join(_cells(res, relative=True)) + " |")
             base = rows["Det+Trk+Our_Ground_Est"].absolute
-            for name in ("Joint online", "Joint offline"):
+            for name in [n for n in rows if n.startswith("Joint")]:
                 j = rows[name].absolute
                 ratios = [
                     f"{getattr(j, b).mean / getattr(base, b).mean:.2f}"
@@ -254,6 +338,44 @@ def main(argv: list[str] | None = None) -> None:
                 f"= {per_frame_batch:.1f} ms per frame (online mean per frame / batch per frame: "
                 f"{fmean / per_frame_batch:.2f}); solver recoveries: {r['recoveries']}\n"
             )
+            if variants:
+                print(
+                    f"camera heading error: telemetry {r['telemetry_yaw']:.2f}°; true yaw bias "
+                    f"{r['true_bias_deg']:+.2f}°\n"
+                )
+                print(_ABLATION_HEADER)
+                for name, a in r["ablation"].items():  # type: ignore[attr-defined]
+                    print(_ablation_row(name, a))
+                    pooled.setdefault((scene, name), []).append(a)
+                    pooled.setdefault(("all", name), []).append(a)
+                print()
+    if variants:
+        print("## pooled over seeds (mean; bias error also max)\n")
+        print(
+            _ABLATION_HEADER.replace("| variant |", "| scene | variant |").replace(
+                "|---|", "|---|---|", 1
+            )
+        )
+        for (scene, name), runs in pooled.items():
+            mean = {k: float(np.nanmean([a[k] for a in runs])) for k in runs[0]}
+            worst = max(a["bias_err_10s"] for a in runs)
+            print(f"| {scene} ({len(runs)}) " + _ablation_row(name, mean, worst))
+
+
+_ABLATION_HEADER = (
+    "| variant | online rel [m] | online abs [m] | offline rel [m] | offline abs [m] | "
+    "cam yaw err online [°] | offline [°] | |bias err| 10 s [°] | end [°] | "
+    "update median / p99 [ms] |\n|---|---|---|---|---|---|---|---|---|---|"
+)
+
+
+def _ablation_row(name: str, a: dict[str, float], worst: float | None = None) -> str:
+    b10 = f"{a['bias_err_10s']:.2f}" + (f" (max {worst:.2f})" if worst is not None else "")
+    return (
+        f"| {name} | {a['rel']:.3f} | {a['abs']:.3f} | {a['off_rel']:.3f} | {a['off_abs']:.3f} | "
+        f"{a['yaw']:.2f} | {a['yaw_off']:.2f} | {b10} | {a['bias_err_end']:.2f} | "
+        f"{a['median_ms']:.1f} / {a['p99_ms']:.1f} |"
+    )
 
 
 if __name__ == "__main__":
