@@ -160,6 +160,10 @@ def test_joint_online_and_offline_runs(small_flight, tmp_path, capsys):
         summary = read_json(out / "summary.json")
         assert summary["status"] == "complete" and summary["frames_written"] == 45
         assert summary["mode"] == ("offline (batch LM)" if mode == "offline" else "online")
+        if mode == "online":  # the compass's yaw bias, as estimated (a few degrees at most)
+            assert abs(summary["estimator"]["yaw_bias_deg"]) < 5.0
+        ms = list(read_measurements(out / "measurements.jsonl"))
+        assert sum(len(m["gps_velocity"]) for m in ms) >= 6  # 5 Hz fixes over 1.5 s
         assert len(read_tum(out / "camera.tum")) == 45  # every frame, keyframe or not
         objs = read_objects(out / "objects.csv")
         with_sigma = np.mean([np.isfinite(o.sigma).all() for o in objs])
