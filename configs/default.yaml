@@ -134,8 +134,10 @@ estimator:               # the joint estimator (localizer.method: joint)
   sigma_tilt_deg: 0.5    # logged roll/pitch + gimbal: camera tilt noise [deg]
   sigma_yaw_deg: 5.0     # compass heading noise [deg] per keyframe without yaw_bias (weak:
                          #   compasses lie, by a bias that is then modelled as noise)
-  yaw_bias: true         # the compass's yaw bias as one state for the flight: each keyframe's
-                         #   heading is measured about it (false: sigma_yaw_deg, no state)
+  yaw_bias: auto         # the compass's yaw bias as one state for the flight: each keyframe's
+                         #   heading is measured about it; auto: from the first VO step on (VO
+                         #   + GPS velocity observe it; without VO nothing does); true: always;
+                         #   false: never (sigma_yaw_deg per keyframe, no state)
   sigma_yaw_bias_deg: 10.0  # prior on the yaw bias [deg]
   sigma_yaw_white_deg: 1.0  # heading noise about the bias, per keyframe [deg]
   gps_velocity: true     # GPS velocity between keyframes, each fix once (with VO it sees the

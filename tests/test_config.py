@@ -32,6 +32,8 @@ def _other(value: Any, tp: Any) -> Any:
     origin = get_origin(tp)
     if origin is Literal:
         return next(a for a in get_args(tp) if a != value)
+    if origin is typing.Union and type(None) not in get_args(tp):  # e.g. bool | "auto"
+        return next(_other(value, a) for a in get_args(tp) if not _admits(a, value))
     if origin is typing.Union or type(None) in get_args(tp):
         return "other.pt" if value is None else None
     if tp is bool:
@@ -45,6 +47,13 @@ def _other(value: Any, tp: Any) -> Any:
     if origin is tuple:
         return [v + 1 for v in value]
     raise AssertionError(f"no test value for {tp!r}")
+
+
+def _admits(tp: Any, value: Any) -> bool:
+    """Whether ``value`` is of the plain type or Literal ``tp``."""
+    if get_origin(tp) is Literal:
+        return value in get_args(tp)
+    return isinstance(value, tp)
 
 
 def _get(obj: Any, path: tuple[str, ...]) -> Any:

@@ -28,7 +28,8 @@ class EstimatorConfig:
     sigma_yaw_deg: float = 5.0  # the heading prior per keyframe without a yaw-bias state
     # The compass's yaw bias as one state for the flight (eyesky.factors.compass): each
     # keyframe's heading is then measured about the bias, with the compass's white noise.
-    yaw_bias: bool = True
+    # "auto": from the first VO step on (what makes the bias observable, with GPS velocity).
+    yaw_bias: bool | Literal["auto"] = "auto"
     sigma_yaw_bias_deg: float = 10.0  # prior on the bias
     sigma_yaw_white_deg: float = 1.0  # heading noise per keyframe about the bias
     # GPS velocity between keyframes (eyesky.factors.gps_velocity), each fix used once: with

@@ -141,6 +141,11 @@ class _Builder:
         self.keys: deque[tuple[int, float]] = deque()  # recent keyframes (frame, time)
         self.fixes: list[VelocityFix] = []  # GPS velocity fixes waiting for their span's end
         self.compass_added = False
+        # yaw_bias "auto": the bias is a state from the first VO step on. VO measures the
+        # camera's motion in its own frame, GPS velocity in the world's: together they see
+        # the heading. Without VO nothing observes the bias, and a free shared state only
+        # lets the objects' errors pull every heading at once.
+        self.bias_on = config.yaw_bias is True
 
     def build(
         self, m: FrameMeasurements, est: gtsam.Values, alive: Callable[[int], bool]
@@ -165,7 +170,9 @@ class _Builder:
             dt = max(t - self.prev[1], 1e-3)
 
         # --- camera ----------------------------------------------------------------------
-        compass = self._compass(est, new, graph, stamps, t) if cfg.yaw_bias else None
+        if cfg.yaw_bias == "auto" and m.vo is not None:
+            self.bias_on = True
+        compass = self._compass(est, new, graph, stamps, t) if self.bias_on else None
         if m.world_R_cam is not None:
             R = gtsam.Rot3(m.world_R_cam)
             if compass is not None:
@@ -389,7 +396,7 @@ class _Builder:
         """The logged attitude: about the compass frame (the bias a state), or a plain prior."""
         cfg = self.cfg
         tilt = math.radians(cfg.sigma_tilt_deg)
-        if cfg.yaw_bias:
+        if self.bias_on:
             graph.add(
                 factors.make_compass_attitude_factor(
                     C(), X(k), world_R_cam, tilt, math.radians(cfg.sigma_yaw_white_deg)
