@@ -104,7 +104,8 @@ def test_the_data_flows_one_way():
         "eyesky.records": ("eyesky.",),
         "factors": ("eyesky.",),
     }
-    allowed = {"factors": ("eyesky.frames",), "eyesky.records": ()}
+    # records may use the project's leaf helpers (no records, no stage): messages, errors.
+    allowed = {"factors": ("eyesky.frames",), "eyesky.records": ("eyesky._validate",)}
     bad = []
     for m in _modules():
         for prefix, banned in rules.items():
