@@ -38,6 +38,7 @@ from eyesky import factors
 from eyesky.backend.config import EstimatorConfig
 from eyesky.backend.keyframes import Keyframer, interpolate_pose
 from eyesky.backend.keys import B, C, G, P, Q, V, X
+from eyesky.errors import EyeskyError
 from eyesky.records import (
     Array,
     Camera,
@@ -1025,18 +1026,26 @@ def batch_estimate(
     cfg = config or EstimatorConfig()
     frames = list(frames)
     builder, graph, values = build_batch_graph(camera, frames, cfg)
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(max_iterations)
-    est = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    est = _solve_batch(graph, values, max_iterations)
     marginals = None
     if cfg.covariances:
         try:
             marginals = gtsam.Marginals(graph, est)
         except RuntimeError as e:
             logger.warning("batch: no covariances (%s)", _brief(e))
+    missing = 0
 
     def cov(key: int) -> Array | None:
-        return None if marginals is None else np.asarray(marginals.marginalCovariance(key), float)
+        """The marginal of ``key``, or None (counted) where it cannot be computed: a user
+        gets every estimate, and a covariance only where the system gives one."""
+        nonlocal missing
+        if marginals is None:
+            return None
+        try:
+            return np.asarray(marginals.marginalCovariance(key), float)
+        except (RuntimeError, IndexError):
+            missing += 1
+            return None
 
     key_frames = {m.frame for m in keyframes_of(frames, cfg)}
     emitter = _Emitter()
@@ -1060,4 +1069,29 @@ def batch_estimate(
             factors.yaw_bias_of(est.atPose3(C())) if est.exists(C()) else None,
         )
         out.extend(emitter.key(fe))
+    if missing:
+        logger.warning("batch: %d object marginals could not be computed (no sigma there)", missing)
     return out + emitter.flush()
+
+
+def _solve_batch(
+    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterations: int
+) -> gtsam.Values:
+    """Levenberg–Marquardt; an indeterminate system is retried once with QR and diagonal
+    damping (a variable the data barely constrains is then held near its initial guess)
+    before it is one clear error."""
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    try:
+        return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    except RuntimeError as e:
+        logger.warning("batch: %s; solving again with QR and diagonal damping", _brief(e))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    params.setLinearSolverType("MULTIFRONTAL_QR")
+    params.setDiagonalDamping(True)
+    params.setlambdaInitial(1e-3)
+    try:
+        return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    except RuntimeError as e:
+        raise EyeskyError(None, f"the batch solve failed: {_brief(e)}") from None

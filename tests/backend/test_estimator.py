@@ -146,3 +146,50 @@ def test_window_length_bounds_latency(rng, lag):
         if est.add_frame(m) and first_out is None:
             first_out = m.time
     assert first_out is not None and lag - 0.1 <= first_out <= lag + 0.1
+
+
+def test_batch_never_raises_on_a_marginal_or_an_indeterminate_solve(rng, monkeypatch, caplog):
+    """reoptimize died on a marginalCovariance that gtsam could not compute, and on an
+    indeterminate system: each object without a marginal gets None (counted, logged), and an
+    indeterminate solve is retried with QR and damping before it is one clear error."""
+    import gtsam
+
+    import eyesky.backend.estimator as estimator
+    from eyesky.errors import EyeskyError
+
+    meas, truth = world(rng, frames=30)
+    real_marginals, real_lm = gtsam.Marginals, gtsam.LevenbergMarquardtOptimizer
+    calls = {"marginal": 0, "lm": 0}
+
+    class Marginals:
+        def __init__(self, *a):
+            self.inner = real_marginals(*a)
+
+        def marginalCovariance(self, key):  # noqa: N802 - gtsam's name
+            calls["marginal"] += 1
+            if calls["marginal"] % 3 == 0:
+                raise RuntimeError("Indeterminant linear system detected (injected)")
+            return self.inner.marginalCovariance(key)
+
+    def lm(graph, values, params):
+        calls["lm"] += 1
+        if calls["lm"] == 1:  # the first solve fails as gtsam does on a bad system
+            raise RuntimeError("Indeterminant linear system detected (injected)")
+        return real_lm(graph, values, params)
+
+    monkeypatch.setattr(estimator.gtsam, "Marginals", Marginals)
+    monkeypatch.setattr(estimator.gtsam, "LevenbergMarquardtOptimizer", lm)
+    out = batch_estimate(CAMERA, meas, WEAK)
+    assert [f.frame for f in out] == list(range(1, 31)) and calls["lm"] == 2
+    obj, _ = _errors(out, truth)
+    assert obj.max() < 0.05  # the damped QR retry still solves it
+    covs = [o.covariance for f in out for o in f.objects]
+    assert any(c is None for c in covs) and any(c is not None for c in covs)
+    assert "object marginals could not be computed" in caplog.text
+
+    def always(graph, values, params):
+        raise RuntimeError("Indeterminant linear system detected (injected)")
+
+    monkeypatch.setattr(estimator.gtsam, "LevenbergMarquardtOptimizer", always)
+    with pytest.raises(EyeskyError, match="the batch solve failed: Indeterminant"):
+        batch_estimate(CAMERA, meas, WEAK)
