@@ -8,6 +8,10 @@ the ENU world, so ``t`` is the depth along the optical axis [m] (the depth buffe
   with ``cv2.remap``), upsampled, and polished by Newton steps at full resolution (the
   height field is smooth and gentler than every ray, so the hit depth is smooth in the
   image).  Texture: two mip levels blended by footprint, a fine detail tile near the camera.
+  With ``first_hit`` (the test beds' steep terrace steps, which a ray can pass over and hit
+  the ground behind) each ray is marched instead, from where it comes down to the grid's
+  highest ground to where it reaches the lowest, and its first crossing bisected: on the
+  low-resolution grid, and again at full resolution where the low-resolution depth jumps.
 - Objects: oriented boxes (slab test) and people (two stacked vertical cylinders: body and
   head), each cast only inside its projected bounding rectangle; a depth test against the
   buffer and an id buffer (-1 sky, 0 ground, actor ids > 0, static ids >= 1000).
@@ -136,8 +140,10 @@ class Renderer:
         sun: Array,
         rng: np.random.Generator,
         noise_sigma: float = 1.5,
+        first_hit: bool = False,
     ) -> None:
         self.camera = camera
+        self.first_hit = first_hit
         self.ground = ground
         self.sun = np.asarray(sun, float) / np.linalg.norm(sun)
         W, H = camera.width, camera.height
@@ -154,7 +160,9 @@ class Renderer:
         self.tmax = 2000.0
 
     # -- ground -----------------------------------------------------------------------------
-    def _newton(self, o: Array, D: F32, t: F32, iters: int) -> tuple[F32, F32]:
+    def _newton(
+        self, o: Array, D: F32, t: F32, iters: int, max_rel_step: float | None = None
+    ) -> tuple[F32, F32]:
         g = self.ground
         dx, dy, dz = D[..., 0], D[..., 1], D[..., 2]
         fp = dz
@@ -165,8 +173,63 @@ class Renderer:
             f = o[2] + t * dz - s[..., 0]
             fp = dz - (s[..., 1] * dx + s[..., 2] * dy)
             fp = np.minimum(fp, -1e-4)
-            t = np.clip(t - f / fp, 0.05, self.tmax).astype(np.float32)
+            step = f / fp
+            if max_rel_step is not None:  # a polish, never a jump to another root
+                lim = max_rel_step * t
+                step = np.clip(step, -lim, lim)
+            t = np.clip(t - step, 0.05, self.tmax).astype(np.float32)
         return t, fp
+
+    def _height(self, o: Array, D: F32, t: F32) -> F32:
+        g = self.ground
+        mx = ((o[0] - g.grid_x0) / g.grid_res + t * (D[..., 0] / g.grid_res)).astype(np.float32)
+        my = ((o[1] - g.grid_y0) / g.grid_res + t * (D[..., 1] / g.grid_res)).astype(np.float32)
+        s = cv2.remap(g.grid, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return s[..., 0]
+
+    def _first_root(self, o: Array, D: F32, t: F32, march: int = 32) -> F32:
+        """The first ground crossing along each ray, by marching (``t`` where none is found).
+
+        Every crossing of ``f(s) = o_z + s d_z - h(s)`` lies between where the ray comes down
+        to the grid's highest ground and where it reaches its lowest, so ``f`` is sampled at
+        ``march`` steps over that span (Newton alone can land on a farther root, past a
+        crest, or diverge on a steep edge) and the first bracket is bisected (12 halvings).
+        """
+        dz = np.minimum(D[..., 2], -1e-4)
+        h = self.ground.grid[..., 0]
+        h_max, h_min = float(h.max()), float(h.min())
+        t0 = np.clip((o[2] - h_max) / -dz, 0.05, self.tmax).astype(np.float32)
+        t1 = np.clip((o[2] - h_min) / -dz + 0.1, 0.05, self.tmax).astype(np.float32)
+        lo, hi = t0.copy(), t1.copy()
+        found = np.zeros(t.shape, bool)
+        prev = t0
+        for i in range(1, march + 1):
+            s = (t0 + (t1 - t0) * (i / march)).astype(np.float32)
+            f = o[2] + s * D[..., 2] - self._height(o, D, s)
+            new = ~found & (f <= 0.0)
+            lo = np.where(new, prev, lo)
+            hi = np.where(new, s, hi)
+            found |= new
+            prev = s
+        for _ in range(12):
+            mid = (0.5 * (lo + hi)).astype(np.float32)
+            f = o[2] + mid * D[..., 2] - self._height(o, D, mid)
+            below = f <= 0.0
+            hi = np.where(below, mid, hi)
+            lo = np.where(below, lo, mid)
+        return np.where(found, hi, t).astype(np.float32)
+
+    def _first_root_flat(self, o: Array, D: F32, t: F32, march: int) -> F32:
+        """:meth:`_first_root` of (N, 3) rays, laid out in rows (remap wants < 32767 a side)."""
+        n, w = len(t), 1024
+        rows = -(-n // w)
+        Dp = np.zeros((rows * w, 3), np.float32)
+        Dp[:, 2] = -1.0
+        Dp[:n] = D
+        tp = np.ones(rows * w, np.float32)
+        tp[:n] = t
+        out = self._first_root(o, Dp.reshape(rows, w, 3), tp.reshape(rows, w), march)
+        return out.reshape(-1)[:n]
 
     def _ground(self, o: Array, D: F32, D_low: F32) -> tuple[F32, F32, NDArray[np.bool_]]:
         """Ground colour (H, W, 3) float32, depth (H, W), sky mask."""
@@ -175,11 +238,27 @@ class Renderer:
         dz_low = np.minimum(D_low[..., 2], -1e-4)
         t_low = np.clip(-o[2] / dz_low, 0.05, self.tmax).astype(np.float32)
         t_low, _ = self._newton(o, D_low, t_low, 5)
+        if self.first_hit:
+            t_low = self._first_root(o, D_low, t_low)
         if self.step > 1:
             t = cv2.resize(t_low, (W, H), interpolation=cv2.INTER_LINEAR)
         else:
             t = t_low
-        t, fp = self._newton(o, D, t, 1)
+        if self.first_hit:
+            # upsampling blends the near and the far root across an occluding edge: march
+            # again at full resolution where the low-resolution depth jumps
+            spread = cv2.dilate(t_low, None) - cv2.erode(t_low, None)
+            jump = (spread > 0.05 * t_low).astype(np.uint8)
+            jump = cv2.resize(jump, (W, H), interpolation=cv2.INTER_NEAREST) > 0
+            if self.step > 1 and jump.any():
+                t_jump = self._first_root_flat(o, D[jump], t[jump], march=32)
+            # Newton polishes the upsampled depth; the marched pixels keep their bisection
+            # (near a crest f' -> 0 and a Newton step would jump)
+            t, fp = self._newton(o, D, t, 3, max_rel_step=0.05)
+            if self.step > 1 and jump.any():
+                t[jump] = t_jump
+        else:
+            t, fp = self._newton(o, D, t, 1)
         sky = (D[..., 2] > -1e-3) | (t >= self.tmax * 0.999)
         # texture look-up, two mip levels blended by the footprint [texels per pixel]
         mx = ((o[0] - g.tex_x0) / g.tex_res + t * (D[..., 0] / g.tex_res)).astype(np.float32)
