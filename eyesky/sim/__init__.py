@@ -5,7 +5,9 @@
     # out/campus/flight.yaml, frames/, telemetry.tlog, detections.txt, gt/
 
 Scenes (``SCENES``): campus, grass, basketball (after Zhang et al., MM'19); crowd (busier:
-30+ objects in view, for the speed figures).
+30+ objects in view, for the speed figures); the test beds ramp (a road up a long 7° ramp
+from 25 m), plateau (a plaza with a 2-3 m terrace step from 12 m) and fastyaw (a flat field
+from 8 m, yaw swings past 150°/s), shaped after what an independent renderer showed.
 """
 
 from eyesky.sim.flight import SimulatedFlight, simulate_flight

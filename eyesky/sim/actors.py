@@ -219,8 +219,13 @@ def make_layout(
 ) -> Layout:
     """Draw the terrain, occluders and objects for one flight (see the module doc).
 
-    ``frame_times``: (F,) [s from the log start] of frames 1..F.
+    ``frame_times``: (F,) [s from the log start] of frames 1..F.  A test-bed scene
+    (``scene.testbed``) draws its own layout (:func:`eyesky.sim.testbeds.make_testbed_layout`).
     """
+    if scene.testbed is not None:
+        from eyesky.sim.testbeds import make_testbed_layout
+
+        return make_testbed_layout(scene, path, camera, frame_times, rng)
     F = len(frame_times)
     Rs = path.world_R_cam(frame_times)
     Os = path.position(frame_times)

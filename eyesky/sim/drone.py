@@ -2,7 +2,9 @@
 
 Timeline (seconds from the log's start): idle on the ground at home, a smooth vertical climb
 to the scene's altitude, a short hover, acceleration to cruise speed along the initial
-heading, then the video: slow forward flight with a gentle turn.  The vehicle's roll and
+heading, then the video: slow forward flight with a gentle turn (a test bed with yaw swings,
+:class:`eyesky.sim.scenes.BedLayout`, also turns its yaw away from the course and back at up to
+200°/s while the course keeps its gentle turn).  The vehicle's roll and
 pitch follow its horizontal acceleration (a multicopter tilts to accelerate); the gimbal
 (FORMATS mount mode ``gimbal``) removes them, so the camera's orientation is
 ``world_R_cam(roll, pitch, yaw, mount_roll + j_r, mount_pitch + j_p, mount_yaw + j_y)`` where
@@ -17,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from eyesky.frames import world_R_cam
-from eyesky.sim.scenes import SceneParams
+from eyesky.sim.scenes import BedLayout, SceneParams
 
 Array = NDArray[np.float64]
 
@@ -140,5 +142,41 @@ def make_drone_path(
     jitter = np.column_stack(
         [_smooth_noise(rng, t, np.radians(0.3), 0.3, 2.5) * airborne for _ in range(3)]
     )
+    bed = scene.testbed
+    if bed is not None and bed.yaw_swings:
+        # drawn after everything else, so the paths without swings keep their draws; the
+        # course stays, only the body (and the gimbal's yaw with it) swings
+        yaw = yaw + yaw_swings(bed, t, t_video, t_end, rng)
+        fwd = np.stack([np.sin(yaw), np.cos(yaw)], axis=1)
+        right = np.stack([np.cos(yaw), -np.sin(yaw)], axis=1)
+        a_fwd = np.sum(acc[:, :2] * fwd, axis=1)
+        a_right = np.sum(acc[:, :2] * right, axis=1)
+        pitch = -np.arctan2(a_fwd, GRAVITY) + wind_p
+        roll = np.arctan2(a_right, GRAVITY) + wind_r
+        rpy = np.column_stack([roll, pitch, yaw])
     mount = (0.0, np.radians(scene.mount_pitch_deg), np.radians(scene.mount_yaw_deg))
     return DronePath(t, world_p, world_v, rpy, jitter, mount, float(t_video), t_idle)
+
+
+def yaw_swings(
+    bed: BedLayout, t: Array, t_video: float, t_end: float, rng: np.random.Generator
+) -> Array:
+    """Yaw offset [rad] (M,) on the grid ``t`` [s]: swings of a raised-cosine yaw rate.
+
+    A swing of peak rate ``W`` [rad/s] turning ``A`` [rad] lasts ``T = 2A/W`` and has rate
+    ``W (1 - cos(2π (t - t_s) / T)) / 2`` on ``[t_s, t_s + T]``; signs alternate.  Swings
+    start from ``t_video + first`` until ``t_end``.
+    """
+    rate = np.zeros_like(t)
+    ts = t_video + float(rng.uniform(*bed.yaw_swing_first_s))
+    sign = float(rng.choice([-1.0, 1.0]))
+    while ts < t_end:
+        W = np.radians(float(rng.uniform(*bed.yaw_swing_peak_deg_s)))
+        A = np.radians(float(rng.uniform(*bed.yaw_swing_deg)))
+        T = 2.0 * A / W
+        u = (t - ts) / T
+        inside = (u >= 0.0) & (u <= 1.0)
+        rate = rate + np.where(inside, sign * W * 0.5 * (1.0 - np.cos(2.0 * np.pi * u)), 0.0)
+        sign = -sign
+        ts = ts + T + float(rng.uniform(*bed.yaw_swing_gap_s))
+    return np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * _DT)])

@@ -156,7 +156,8 @@ def simulate_flight(
 
     tic = time.perf_counter()
     ground = make_ground(world, r_tex)
-    renderer = Renderer(camera, ground, world.sun, r_render)
+    # only the test beds have terrace steps a ray can pass over (the paper scenes keep bytes)
+    renderer = Renderer(camera, ground, world.sun, r_render, first_hit=sp.testbed is not None)
     timings["texture"] = time.perf_counter() - tic
 
     root = Path(out_dir).resolve()
@@ -286,7 +287,7 @@ def simulate_flight(
         f.write(f"# eyesky simulated flight: scene {sp.name}, seed {seed}\n")
         yaml.safe_dump(manifest, f, sort_keys=False)
     scene_json = {
-        "scene": asdict(sp),
+        "scene": _scene_dict(sp),
         "seed": seed,
         "frames": frames,
         "terrain": lay.terrain.to_dict(),
@@ -345,6 +346,15 @@ def simulate_flight(
         n_detections=len(dets),
         timings=timings,
     )
+
+
+def _scene_dict(sp: SceneParams) -> dict[str, Any]:
+    """The scene's parameters for ``scene.json``; ``testbed`` only where there is one, so
+    the paper scenes' ``scene.json`` keeps its bytes."""
+    d = asdict(sp)
+    if sp.testbed is None:
+        del d["testbed"]
+    return d
 
 
 def _centre(shape: BoxShape | PersonShape, size: tuple[float, float, float]) -> Array:

@@ -19,6 +19,8 @@ from eyesky.sim.flight import build_world, make_ground
 from eyesky.sim.render import PersonShape, Renderer
 
 W, H = 320, 180
+# the paper's scenes and the crowd; the test beds (issue 11) have their own tests
+PAPER_SCENES = sorted(n for n, sp in SCENES.items() if sp.testbed is None)
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +130,7 @@ def test_object_colours_inside_gt_boxes(flight: Path) -> None:
     assert n >= 5
 
 
-@pytest.mark.parametrize("name", sorted(SCENES))
+@pytest.mark.parametrize("name", PAPER_SCENES)
 def test_terrain_has_slope_and_raised_area(name: str) -> None:
     world, _ = build_world(name, 3, 60, W, H, 30.0)
     ter = world.layout.terrain
@@ -223,7 +225,7 @@ def test_an_object_is_hidden_for_one_to_two_seconds_then_reappears() -> None:
 
 def test_true_ranges_populate_all_bins() -> None:
     ranges = []
-    for name in SCENES:
+    for name in PAPER_SCENES:
         world, _ = build_world(name, 0, 300, 960, 540, 30.0)
         ks = np.arange(0, 300, 15)
         Rs = world.drone.world_R_cam(world.frame_times[ks])
