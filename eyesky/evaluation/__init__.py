@@ -2,13 +2,15 @@
 
 - :func:`mot_metrics` / :func:`mot_metrics_combined`: HOTA, CLEAR-MOT and identity scores of
   2D tracks (TrackEval, with py-motmetrics' figures where the two libraries differ).
-- :func:`evaluate_localization`: 3D object position error by camera range (paper Table 2).
+- :func:`evaluate_localization`: 3D object position error by camera range (paper Table 2),
+  and split into level and raised true ground.
 - :func:`trajectory_error` / :func:`relative_pose_error`: camera APE / RPE (evo).
 """
 
 from eyesky.evaluation.localization import (
     BinnedErrors,
     ErrorStats,
+    GroundErrors,
     LocalizationResult,
     evaluate_localization,
 )
@@ -24,6 +26,7 @@ from eyesky.evaluation.trajectory import (
 __all__ = [
     "BinnedErrors",
     "ErrorStats",
+    "GroundErrors",
     "LocalizationResult",
     "MotMetrics",
     "TrajectoryError",

@@ -16,6 +16,13 @@ world_p_cam_true|`` [m].  The paper's columns "≤10m, ≤25m, >25m" are read as
 holds every pair.  The camera position at frame ``k`` is the trajectory linearly interpolated
 at the video time ``(k - 1) / fps`` (FORMATS.md).
 
+Next to the range bins, each pair is split by the TRUE ground under the object, its
+ground-truth ``up`` (``gt/objects_3d.csv`` holds the ground point under the object's centre,
+on the true terrain): **level** where ``|up| <= level_tolerance_m`` (0.3 m: the take-off
+ground, z = 0, and what is level with it), **raised** elsewhere (a ramp, a terrace, a
+hollow).  Flat-ground back-projection is right on level ground only, so the split shows what
+an estimate of the ground is worth where the ground is not flat.
+
 Coverage of a bin = matched pairs with a finite estimate / ground-truth object-frames in that
 bin; matches whose estimate is NaN count in the denominator only, never in the errors.
 Standard deviations are population ones (``ddof=0``, like evo's statistics).
@@ -37,9 +44,24 @@ from eyesky.records import Boxes, Trajectory
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-__all__ = ["BinnedErrors", "ErrorStats", "LocalizationResult", "evaluate_localization"]
+__all__ = [
+    "BinnedErrors",
+    "ErrorStats",
+    "GroundErrors",
+    "LocalizationResult",
+    "evaluate_localization",
+    "is_level",
+]
 
 BIN_NAMES: tuple[str, str, str, str] = ("overall", "near", "mid", "far")
+GROUND_NAMES: tuple[str, str] = ("level", "raised")
+LEVEL_TOLERANCE_M = 0.3  # [m] |true ground up| within which an object stands on level ground
+
+
+def is_level(ground_up: Array, tolerance_m: float = LEVEL_TOLERANCE_M) -> NDArray[np.bool_]:
+    """Whether true ground heights ``ground_up`` [m, ENU up, take-off ground z = 0] are level
+    (within ``tolerance_m`` of it, inclusive); the rest is raised ground."""
+    return np.abs(np.asarray(ground_up, dtype=float)) <= tolerance_m
 
 
 @dataclass(frozen=True)
@@ -88,6 +110,17 @@ class BinnedErrors:
         return (self.overall, self.near, self.mid, self.far)
 
 
+@dataclass(frozen=True)
+class GroundErrors:
+    """One figure split by the true ground under the object: ``level``, ``raised`` (module doc)."""
+
+    level: ErrorStats
+    raised: ErrorStats
+
+    def split(self) -> tuple[ErrorStats, ErrorStats]:
+        return (self.level, self.raised)
+
+
 @dataclass(frozen=True, eq=False)
 class LocalizationResult:
     """Localisation errors of matched objects, per range bin.
@@ -98,9 +131,14 @@ class LocalizationResult:
     (estimate finite or not); ``num_estimated``: matches with a finite estimate per bin.
     ``range_edges``: the bin edges (a, b) [m].
 
+    The same split by the true ground (module doc): ``absolute_ground`` / ``relative_ground``
+    (:class:`GroundErrors`), ``coverage_ground``, ``num_gt_ground``, ``num_estimated_ground``
+    as (level, raised); ``level_tolerance_m`` [m].
+
     Per matched pair (M,): ``frame``, ``gt_index`` / ``pred_index`` (rows of the inputs),
-    ``iou``, ``range_m`` (true range), ``error_m`` and ``relative_error_m`` (NaN where the
-    estimate, or the estimated camera, is missing).
+    ``iou``, ``range_m`` (true range), ``ground_up_m`` (true ground height under the
+    object [m]), ``error_m`` and ``relative_error_m`` (NaN where the estimate, or the
+    estimated camera, is missing).
     """
 
     absolute: BinnedErrors
@@ -110,11 +148,18 @@ class LocalizationResult:
     num_matched: tuple[int, int, int, int]
     num_estimated: tuple[int, int, int, int]
     range_edges: tuple[float, float]
+    absolute_ground: GroundErrors
+    relative_ground: GroundErrors
+    coverage_ground: tuple[float, float]
+    num_gt_ground: tuple[int, int]
+    num_estimated_ground: tuple[int, int]
+    level_tolerance_m: float
     frame: IntArray
     gt_index: IntArray
     pred_index: IntArray
     iou: Array
     range_m: Array
+    ground_up_m: Array
     error_m: Array
     relative_error_m: Array
 
@@ -124,28 +169,43 @@ class LocalizationResult:
         return ("overall", f"≤{a} m", f"≤{b} m", f">{b} m")
 
     def to_markdown(self, title: str = "Localisation error") -> str:
-        """A Markdown table like the paper's Table 2: "mean (std)" [m] per range bin."""
+        """A Markdown table like the paper's Table 2: "mean (std)" [m] per range bin, then
+        the level / raised split by the true ground."""
         a, b = (f"{x:g}" for x in self.range_edges)
-        head = "| | " + " | ".join(self.column_labels()) + " |"
+        labels = (*self.column_labels(), *GROUND_NAMES)
+        head = "| | " + " | ".join(labels) + " |"
+
+        def line(name: str, cells: list[str]) -> str:
+            return f"| {name} | " + " | ".join(cells) + " |"
+
+        def pct(c: float) -> str:
+            return "–" if math.isnan(c) else f"{100.0 * c:.1f} %"
+
+        counts = zip(
+            (*self.num_estimated, *self.num_estimated_ground),
+            (*self.num_gt, *self.num_gt_ground),
+            strict=True,
+        )
         rows = [
-            "| error [m] | " + " | ".join(s.cell() for s in self.absolute.bins()) + " |",
-            "| error rel. camera [m] | "
-            + " | ".join(s.cell() for s in self.relative.bins())
-            + " |",
-            "| coverage | "
-            + " | ".join("–" if math.isnan(c) else f"{100.0 * c:.1f} %" for c in self.coverage)
-            + " |",
-            "| estimated / GT | "
-            + " | ".join(f"{n} / {g}" for n, g in zip(self.num_estimated, self.num_gt, strict=True))
-            + " |",
+            line(
+                "error [m]",
+                [s.cell() for s in (*self.absolute.bins(), *self.absolute_ground.split())],
+            ),
+            line(
+                "error rel. camera [m]",
+                [s.cell() for s in (*self.relative.bins(), *self.relative_ground.split())],
+            ),
+            line("coverage", [pct(c) for c in (*self.coverage, *self.coverage_ground)]),
+            line("estimated / GT", [f"{n} / {g}" for n, g in counts]),
         ]
+        tol = f"{self.level_tolerance_m:g}"
         note = (
-            f"Bins by true camera–object range, disjoint: (0, {a}], ({a}, {b}], ({b}, ∞) m. "
-            "Cells: mean (std)."
+            f"Bins by true camera–object range, disjoint: (0, {a}], ({a}, {b}], ({b}, ∞) m; "
+            f"level: true ground within {tol} m of the take-off ground (z = 0), raised: "
+            "farther off it. Cells: mean (std)."
         )
-        return (
-            "\n".join([f"### {title}", "", head, "|---|---|---|---|---|", *rows, "", note]) + "\n"
-        )
+        rule = "|---" * (len(labels) + 1) + "|"
+        return "\n".join([f"### {title}", "", head, rule, *rows, "", note]) + "\n"
 
 
 def _positions_at(traj: Trajectory, times: Array, tol: float, what: str, strict: bool) -> Array:
@@ -198,6 +258,15 @@ def _binned(values: Array, bins: IntArray) -> BinnedErrors:
     )
 
 
+def _split(values: Array, level: NDArray[np.bool_]) -> GroundErrors:
+    ok = np.isfinite(values)
+    return GroundErrors(ErrorStats.of(values[ok & level]), ErrorStats.of(values[ok & ~level]))
+
+
+def _level_raised_counts(mask: NDArray[np.bool_], level: NDArray[np.bool_]) -> tuple[int, int]:
+    return int((mask & level).sum()), int((mask & ~level).sum())
+
+
 def _per_bin_counts(mask: NDArray[np.bool_], bins: IntArray) -> tuple[int, int, int, int]:
     return (int(mask.sum()), *(int((mask & (bins == b)).sum()) for b in range(3)))  # type: ignore[return-value]
 
@@ -210,8 +279,10 @@ def evaluate_localization(
     fps: float,
     iou_threshold: float = 0.5,
     range_edges: tuple[float, float] = (10.0, 25.0),
+    level_tolerance_m: float = LEVEL_TOLERANCE_M,
 ) -> LocalizationResult:
-    """Localisation error of ``pred.world`` against ``gt.world``, binned by true range.
+    """Localisation error of ``pred.world`` against ``gt.world``, binned by true range and
+    split by the true ground (level within ``level_tolerance_m`` [m] of z = 0, or raised).
 
     ``gt``: ground-truth boxes with ``world`` (east, north, up) [m] filled for every row;
     ``pred``: tracker boxes with ``world`` estimates (NaN rows: no estimate); ids are not
@@ -230,6 +301,9 @@ def evaluate_localization(
     if not 0.0 < a < b:
         raise ValueError(f"range_edges must be 0 < a < b, not {range_edges!r}")
     edges = (a, b)
+    level_tol = float(level_tolerance_m)
+    if not (math.isfinite(level_tol) and level_tol >= 0.0):
+        raise ValueError(f"level_tolerance_m must be a number >= 0, not {level_tolerance_m!r}")
     for what, boxes in (("gt", gt), ("pred", pred)):
         if not np.all(np.isfinite(boxes.ltwh)):
             raise EyeskyError(None, f"{what} boxes have non-finite coordinates")
@@ -245,6 +319,7 @@ def evaluate_localization(
     cam_true_gt = _positions_at(gt_camera, gt_time, tol, "gt_camera", strict=True)
     gt_range = np.linalg.norm(gt.world - cam_true_gt, axis=1)
     gt_bins = _bin_index(gt_range, edges)
+    gt_level = is_level(gt.world[:, 2], level_tol)
 
     # Per-frame Hungarian matching on IoU.
     gi_list: list[IntArray] = []
@@ -280,11 +355,17 @@ def evaluate_localization(
         rel = np.linalg.norm((est_obj - cam_est) - (true_obj - cam_true), axis=1)
     rel = np.where(finite & np.all(np.isfinite(cam_est), axis=1), rel, np.nan)
     pair_bins = gt_bins[gi]
+    pair_level = gt_level[gi]
 
     num_gt = _per_bin_counts(np.ones(len(gt), bool), gt_bins)
     num_matched = _per_bin_counts(np.ones(len(gi), bool), pair_bins)
     num_est = _per_bin_counts(finite, pair_bins)
     coverage = tuple(n / g if g else math.nan for n, g in zip(num_est, num_gt, strict=True))
+    num_gt_ground = _level_raised_counts(np.ones(len(gt), bool), gt_level)
+    num_est_ground = _level_raised_counts(finite, pair_level)
+    coverage_ground = tuple(
+        n / g if g else math.nan for n, g in zip(num_est_ground, num_gt_ground, strict=True)
+    )
     return LocalizationResult(
         absolute=_binned(err, pair_bins),
         relative=_binned(rel, pair_bins),
@@ -293,11 +374,18 @@ def evaluate_localization(
         num_matched=num_matched,
         num_estimated=num_est,
         range_edges=edges,
+        absolute_ground=_split(err, pair_level),
+        relative_ground=_split(rel, pair_level),
+        coverage_ground=coverage_ground,  # type: ignore[arg-type]
+        num_gt_ground=num_gt_ground,
+        num_estimated_ground=num_est_ground,
+        level_tolerance_m=level_tol,
         frame=frame,
         gt_index=gi.astype(np.int64),
         pred_index=pi.astype(np.int64),
         iou=ious,
         range_m=gt_range[gi],
+        ground_up_m=gt.world[gi, 2],
         error_m=err,
         relative_error_m=rel,
     )

@@ -1,7 +1,8 @@
 """Score a run folder against a flight's ground truth (``eyesky eval``).
 
 MOT metrics of ``tracks.txt`` against ``gt/gt.txt``; the paper's Table-2 localisation error of
-the world positions in ``tracks.txt`` against ``gt/objects_3d.csv``; the camera trajectory
+the world positions in ``tracks.txt`` against ``gt/objects_3d.csv`` (by range bin, and on level
+and on raised true ground: :mod:`eyesky.evaluation.localization`); the camera trajectory
 ``camera.tum`` against ``gt/camera.tum`` (absolute and SE(3)-aligned).
 """
 

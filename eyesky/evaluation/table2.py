@@ -15,7 +15,10 @@ telemetry, tracks, VO and ground-plane observations), on the same flight:
 
 ``ground="oracle"`` replaces the run's VO and ground observations by the simulator's oracle
 (known noise, :mod:`eyesky.sim.oracle`), to measure the estimator apart from the frontend.
-Errors are pooled over seeds per scene (every matched object-frame counts once).
+Errors are pooled over seeds per scene (every matched object-frame counts once), and given per
+range bin and, next to the bins, on level and on raised true ground (the object's true ground
+within 0.3 m of the take-off ground z = 0, or farther off it: :func:`~eyesky.evaluation.
+localization.is_level`).
 """
 
 from __future__ import annotations
@@ -31,7 +34,14 @@ import numpy as np
 
 from eyesky.backend.estimator import Estimator, batch_estimate
 from eyesky.config import PipelineConfig
-from eyesky.evaluation.localization import ErrorStats, LocalizationResult, evaluate_localization
+from eyesky.evaluation.localization import (
+    GROUND_NAMES,
+    LEVEL_TOLERANCE_M,
+    ErrorStats,
+    LocalizationResult,
+    evaluate_localization,
+    is_level,
+)
 from eyesky.io.detections import read_ground_truth
 from eyesky.io.flight import load_flight
 from eyesky.io.outputs import attach_world, read_measurements, read_objects_3d, read_tum
@@ -57,6 +67,7 @@ METHODS: tuple[str, ...] = (
     "Joint offline",
 )
 BIN_LABELS = ("overall", "≤10 m", "≤25 m", ">25 m")
+COLUMNS = (*BIN_LABELS, *GROUND_NAMES)  # the range bins, then level / raised ground
 CELL_M = 12.0  # ground regions: square world cells, as the ground frontend makes them
 
 
@@ -211,29 +222,52 @@ def flight_table(
 
 @dataclass(frozen=True)
 class PooledErrors:
-    """Errors of one method on one scene, pooled over seeds: per matched object-frame."""
+    """Errors of one method on one scene, pooled over seeds: per matched object-frame.
+
+    ``ground_up_m``: the true ground height under each object [m] (level within
+    ``level_tolerance_m`` of z = 0).
+    """
 
     range_m: Array
     error_m: Array
     relative_error_m: Array
     coverage: float
+    ground_up_m: Array
+    level_tolerance_m: float = LEVEL_TOLERANCE_M
 
     def stats(self, relative: bool = False) -> tuple[ErrorStats, ...]:
+        """Per range bin: overall, ≤10 m, ≤25 m, >25 m."""
         e = self.relative_error_m if relative else self.error_m
         ok = np.isfinite(e)
         r, e = self.range_m[ok], e[ok]
         masks = (np.ones(len(r), bool), r <= 10.0, (r > 10.0) & (r <= 25.0), r > 25.0)
         return tuple(ErrorStats.of(e[mk]) for mk in masks)
 
+    def ground_stats(self, relative: bool = False) -> tuple[ErrorStats, ErrorStats]:
+        """On level and on raised true ground."""
+        e = self.relative_error_m if relative else self.error_m
+        ok = np.isfinite(e)
+        level = is_level(self.ground_up_m, self.level_tolerance_m)
+        return ErrorStats.of(e[ok & level]), ErrorStats.of(e[ok & ~level])
+
+    def columns(self, relative: bool = False) -> tuple[ErrorStats, ...]:
+        """Every column of the table (:data:`COLUMNS`): the range bins, level, raised."""
+        return (*self.stats(relative), *self.ground_stats(relative))
+
 
 def pool(results: Sequence[LocalizationResult]) -> PooledErrors:
     est = sum(r.num_estimated[0] for r in results)
     gt = sum(r.num_gt[0] for r in results)
+    tols = {r.level_tolerance_m for r in results}
+    if len(tols) > 1:
+        raise ValueError(f"results split level ground at different tolerances: {sorted(tols)}")
     return PooledErrors(
         np.concatenate([r.range_m for r in results]),
         np.concatenate([r.error_m for r in results]),
         np.concatenate([r.relative_error_m for r in results]),
         est / gt if gt else math.nan,
+        np.concatenate([r.ground_up_m for r in results]),
+        tols.pop() if tols else LEVEL_TOLERANCE_M,
     )
 
 
@@ -251,16 +285,19 @@ class Table2:
             f"ground and VO: {self.ground})",
             "",
             "3D error [m], mean (std), by true camera–object range; bins disjoint as in the "
-            "paper's columns: (0, 10], (10, 25], (25, ∞) m.",
+            "paper's columns: (0, 10], (10, 25], (25, ∞) m. Then by the true ground under the "
+            f"object: level (within {LEVEL_TOLERANCE_M:g} m of the take-off ground, z = 0) and "
+            "raised (farther off it).",
         ]
+        rule = "|---" * (len(COLUMNS) + 1) + "|"
         for scene, rows in self.scenes.items():
             for relative in (False, True):
                 what = "relative to the camera" if relative else "absolute"
                 lines += ["", f"## {scene}: {what}", ""]
-                lines.append("| method | " + " | ".join(BIN_LABELS) + " | coverage |")
-                lines.append("|---|---|---|---|---|---|")
+                lines.append("| method | " + " | ".join(COLUMNS) + " | coverage |")
+                lines.append(rule + "---|")
                 for name, pe in rows.items():
-                    cells = [s.cell() for s in pe.stats(relative)]
+                    cells = [s.cell() for s in pe.columns(relative)]
                     lines.append(
                         f"| {name} | " + " | ".join(cells) + f" | {100 * pe.coverage:.1f} % |"
                     )
@@ -269,14 +306,14 @@ class Table2:
                 f"## {scene}: ratios of the mean error (absolute; targets in brackets)",
                 "",
             ]
-            lines.append("| ratio | " + " | ".join(BIN_LABELS) + " |")
-            lines.append("|---|---|---|---|---|")
+            lines.append("| ratio | " + " | ".join(COLUMNS) + " |")
+            lines.append(rule)
             for num, den, target in (
                 ("Joint online", "Det+Trk+Our_Ground_Est", "≤ 0.60"),
                 ("Joint online", "Det+Flat_Ground_Asmp", "≤ 0.30"),
                 ("Joint offline", "Joint online", "≤ 1.00"),
             ):
-                a, b = rows[num].stats(), rows[den].stats()
+                a, b = rows[num].columns(), rows[den].columns()
                 cells = [
                     f"{x.mean / y.mean:.2f}" if x.count and y.count else "–"
                     for x, y in zip(a, b, strict=True)

@@ -178,7 +178,40 @@ def test_markdown_table() -> None:
     md = r.to_markdown("Table 2")
     lines = md.splitlines()
     assert lines[0] == "### Table 2"
-    assert lines[2] == "| | overall | ≤10 m | ≤25 m | >25 m |"
-    assert lines[4] == "| error [m] | 1.00 (0.00) | 1.00 (0.00) | 1.00 (0.00) | – |"
-    assert "| coverage | 100.0 % | 100.0 % | 100.0 % | – |" in lines
-    assert "(10, 25]" in md
+    assert lines[2] == "| | overall | ≤10 m | ≤25 m | >25 m | level | raised |"
+    assert lines[3] == "|---|---|---|---|---|---|---|"
+    assert (
+        lines[4] == "| error [m] | 1.00 (0.00) | 1.00 (0.00) | 1.00 (0.00) | – | 1.00 (0.00) | – |"
+    )
+    assert "| coverage | 100.0 % | 100.0 % | 100.0 % | – | 100.0 % | – |" in lines
+    assert "(10, 25]" in md and "within 0.3 m of the take-off ground" in md
+
+
+def test_level_and_raised_ground_split() -> None:
+    # Objects on the take-off ground (0 m), within the tolerance (+0.3 m, -0.2 m), on a
+    # terrace (+2.5 m) and in a hollow (-1.0 m); errors 1, 2, 3, 4, 5 m.
+    gt = _gt([[5.0, 0.0, 0.0], [20.0, 0.0, 0.3], [0.0, 30.0, -0.2], [12.0, 0.0, 2.5],
+              [0.0, 40.0, -1.0]])  # fmt: skip
+    est = gt.world + np.array([[1.0, 0, 0], [0, 2.0, 0], [3.0, 0, 0], [0, 0, 4.0], [5.0, 0, 0]])
+    est[2] = np.nan  # an unestimated level object: in the level coverage only
+    pred = Boxes.from_arrays(frame=[1] * 5, ltwh=gt.ltwh, world=est)
+    r = evaluate_localization(gt, pred, _static_camera(), None, FPS)
+    np.testing.assert_allclose(r.ground_up_m, [0.0, 0.3, -0.2, 2.5, -1.0])
+    assert (r.absolute_ground.level.count, r.absolute_ground.raised.count) == (2, 2)
+    assert r.absolute_ground.level.mean == pytest.approx(1.5)
+    assert r.absolute_ground.raised.mean == pytest.approx(4.5)
+    assert r.relative_ground.raised.mean == pytest.approx(4.5)  # no estimated camera
+    assert r.num_gt_ground == (3, 2) and r.num_estimated_ground == (2, 2)
+    assert r.coverage_ground == pytest.approx((2 / 3, 1.0))
+    # the split partitions the pairs the range bins hold
+    assert sum(r.num_gt_ground) == r.num_gt[0]
+    assert r.absolute.overall.count == sum(s.count for s in r.absolute_ground.split())
+    md = r.to_markdown()
+    row = next(x for x in md.splitlines() if x.startswith("| error [m]"))
+    assert row.endswith("| 1.50 (0.50) | 4.50 (0.50) |")
+    assert "| estimated / GT | 4 / 5 |" in md and md.rstrip().count("2 / 3 | 2 / 2 |") == 1
+    # a wider tolerance takes the hollow for level ground
+    r = evaluate_localization(gt, pred, _static_camera(), None, FPS, level_tolerance_m=1.0)
+    assert r.num_gt_ground == (4, 1) and "within 1 m" in r.to_markdown()
+    with pytest.raises(ValueError, match="level_tolerance_m"):
+        evaluate_localization(gt, pred, _static_camera(), None, FPS, level_tolerance_m=-0.1)

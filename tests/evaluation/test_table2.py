@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from eyesky.cli.main import main
-from eyesky.evaluation.table2 import METHODS, Table2, flight_table, pool
+from eyesky.evaluation.localization import evaluate_localization
+from eyesky.evaluation.table2 import COLUMNS, METHODS, Table2, flight_table, pool
+from eyesky.records import Boxes, Trajectory
 from eyesky.sim import simulate_flight
 
 
@@ -35,6 +37,39 @@ def test_every_method_on_one_flight(flight, tmp_path):
     assert png.stat().st_size > 10_000
 
 
+def test_pooled_level_and_raised_columns() -> None:
+    """Two synthetic flights: level objects with 1 m error, raised ones (a 2.5 m terrace, a
+    0.5 m kerb) with 4 m; pooled, the table holds both beside the range bins."""
+    t = np.arange(0.0, 2.0, 0.1)
+    cam = Trajectory(t, np.zeros((len(t), 3)), np.tile([0.0, 0.0, 0.0, 1.0], (len(t), 1)))
+
+    def flight(world: list[list[float]], err: list[float]):
+        n = len(world)
+        ltwh = [[20.0 * i, 0.0, 10.0, 10.0] for i in range(n)]
+        gt = Boxes.from_arrays(frame=[1] * n, id=np.arange(n), ltwh=ltwh, world=world)
+        est = np.asarray(world) + np.column_stack([err, np.zeros(n), np.zeros(n)])
+        pred = Boxes.from_arrays(frame=[1] * n, ltwh=ltwh, world=est)
+        return evaluate_localization(gt, pred, cam, None, 10.0)
+
+    a = flight([[5.0, 0.0, 0.0], [0.0, 30.0, 2.5]], [1.0, 4.0])
+    b = flight([[0.0, 20.0, -0.1], [40.0, 0.0, 0.5]], [1.0, 4.0])
+    pe = pool([a, b])
+    level, raised = pe.ground_stats()
+    assert (level.count, level.mean, raised.count, raised.mean) == (2, 1.0, 2, 4.0)
+    assert len(pe.columns()) == len(COLUMNS) == 6
+    text = Table2({"terrace": {m: pe for m in METHODS}}, (0, 1), "frontend").to_markdown()
+    lines = text.splitlines()
+    head = lines.index("## terrace: absolute") + 2
+    assert lines[head] == "| method | overall | ≤10 m | ≤25 m | >25 m | level | raised | coverage |"
+    assert lines[head + 1] == "|---" * 8 + "|"
+    assert lines[head + 2].endswith("| 1.00 (0.00) | 4.00 (0.00) | 100.0 % |")
+    ratios = lines[
+        lines.index("## terrace: ratios of the mean error (absolute; targets in brackets)") + 2
+    ]
+    assert ratios == "| ratio | overall | ≤10 m | ≤25 m | >25 m | level | raised |"
+    assert "within 0.3 m of the take-off ground" in text
+
+
 def test_cli_bench_localization(tmp_path, capsys):
     code = main(
         [
@@ -54,5 +89,6 @@ def test_cli_bench_localization(tmp_path, capsys):
         ]
     )
     assert code == 0, capsys.readouterr().err
-    assert "## basketball: absolute" in (tmp_path / "out" / "table2.md").read_text()
+    text = (tmp_path / "out" / "table2.md").read_text()
+    assert "## basketball: absolute" in text and "| >25 m | level | raised | coverage |" in text
     assert (tmp_path / "out" / "table2.png").stat().st_size > 10_000
