@@ -24,12 +24,21 @@ logger = logging.getLogger(__name__)
 FORMATS = ("mot", "visdrone")
 
 
-def _read_rows(path: Path, min_cols: int, what: str, allow_empty: bool) -> np.ndarray:
-    """Parse a comma-separated numeric file into an (N, C) float array, with clear errors."""
+#: Larger frame numbers or pixel coordinates are a misread file, not a video.
+MAX_FRAME = 10_000_000
+MAX_PIXELS = 1e7
+
+
+def _read_table(
+    path: Path, min_cols: int, what: str, allow_empty: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Parse a comma-separated numeric file into an (N, C) float array and the (N,) line
+    number of each row, with clear errors naming the line."""
     path = Path(path)
     if not path.is_file():
         raise DetectionsError(path, f"{what} file not found")
     rows: list[list[float]] = []
+    linenos: list[int] = []
     ncols = None
     with open(path, encoding="utf-8", errors="replace") as f:
         for lineno, line in enumerate(f, start=1):
@@ -52,20 +61,81 @@ def _read_rows(path: Path, min_cols: int, what: str, allow_empty: bool) -> np.nd
             # Rows shorter or longer than the first one: pad with NaN / cut to its width.
             vals = (vals + [np.nan] * ncols)[:ncols]
             rows.append(vals)
+            linenos.append(lineno)
     if not rows:
         if allow_empty:
-            return np.zeros((0, min_cols))
+            return np.zeros((0, min_cols)), np.zeros(0, np.int64)
         raise DetectionsError(path, f"{what} file holds no rows")
     a = np.asarray(rows, dtype=float)
-    if not np.all(np.isfinite(a[:, :6])):
-        bad = int(np.flatnonzero(~np.all(np.isfinite(a[:, :6]), axis=1))[0])
-        raise DetectionsError(path, f"row {bad + 1}: frame/id/box has a NaN or infinite value")
-    if np.any(a[:, 0] < 1) or np.any(a[:, 0] != np.round(a[:, 0])):
-        raise DetectionsError(path, "frame numbers must be integers >= 1 (MOTChallenge is 1-based)")
-    if np.any(a[:, 4] <= 0) or np.any(a[:, 5] <= 0):
-        bad = int(np.flatnonzero((a[:, 4] <= 0) | (a[:, 5] <= 0))[0])
-        raise DetectionsError(path, f"row {bad + 1}: box width and height must be positive")
-    return a
+    lines = np.asarray(linenos, dtype=np.int64)
+    _refuse_visdrone_det(path, a)
+
+    def first(bad: np.ndarray) -> int:
+        return int(lines[np.flatnonzero(bad)[0]])
+
+    bad = ~np.all(np.isfinite(a[:, :6]), axis=1)
+    if bad.any():
+        raise DetectionsError(path, f"line {first(bad)}: frame/id/box has a NaN or infinite value")
+    bad = (a[:, 0] < 1) | (a[:, 0] != np.round(a[:, 0])) | (a[:, 0] > MAX_FRAME)
+    if bad.any():
+        raise DetectionsError(
+            path,
+            f"line {first(bad)}: frame {a[bad][0, 0]:g} is not an integer in 1..{MAX_FRAME} "
+            "(MOTChallenge frame numbers are 1-based)",
+        )
+    bad = (a[:, 4] <= 0) | (a[:, 5] <= 0)
+    if bad.any():
+        raise DetectionsError(path, f"line {first(bad)}: box width and height must be positive")
+    bad = np.any(np.abs(a[:, 2:6]) > MAX_PIXELS, axis=1)
+    if bad.any():
+        raise DetectionsError(path, f"line {first(bad)}: box beyond {MAX_PIXELS:g} px")
+    return a, lines
+
+
+def _read_rows(path: Path, min_cols: int, what: str, allow_empty: bool) -> np.ndarray:
+    """:func:`_read_table` without the line numbers."""
+    return _read_table(path, min_cols, what, allow_empty)[0]
+
+
+def _refuse_visdrone_det(path: Path, a: np.ndarray) -> None:
+    """VisDrone-DET annotations (one image per file, ``l,t,w,h,score,category,truncation,
+    occlusion``: 8 columns, no frame number) read as MOT would take box x for the frame.
+    Their shape gives them away: 8 columns, and column 6 (MOT: the box height) all VisDrone
+    category ids 0..11, or column 1 not sorted like frame numbers while column 2 (MOT: the id,
+    -1 in detections) varies like a box top."""
+    if a.shape[1] != 8:
+        return
+    c5 = a[:, 5]
+    categories = bool(np.all(np.isfinite(c5) & (c5 == np.round(c5)) & (c5 >= 0) & (c5 <= 11)))
+    unsorted = len(a) > 1 and bool(np.any(np.diff(a[:, 0]) < 0)) and bool(np.any(a[:, 1] != -1))
+    if categories or unsorted:
+        raise DetectionsError(
+            path,
+            "looks like a VisDrone-DET image annotation (8 columns: l,t,w,h,score,category,"
+            "truncation,occlusion; no frame number), not a MOT or VisDrone-MOT file "
+            "(frame,id,l,t,w,h,score,...); convert it to one row per box with its frame first",
+        )
+
+
+def _drop_duplicates(path: Path, a: np.ndarray, lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows repeated exactly (a file concatenated twice, a detector run twice) dropped, the
+    first kept, with a warning: two identical boxes make every link ambiguous."""
+    if len(a) < 2:
+        return a, lines
+    key = np.where(np.isnan(a), np.inf, a)  # NaN rows compare equal
+    _, first = np.unique(key, axis=0, return_index=True)
+    if len(first) == len(a):
+        return a, lines
+    keep = np.sort(first)
+    dup = np.ones(len(a), bool)
+    dup[keep] = False
+    logger.warning(
+        "%s: %d rows repeat an earlier row exactly (first: line %d); dropped",
+        path,
+        int(dup.sum()),
+        int(lines[np.flatnonzero(dup)[0]]),
+    )
+    return a[keep], lines[keep]
 
 
 def read_detections(path: str | Path, format: str = "mot", allow_empty: bool = False) -> Boxes:
@@ -73,25 +143,41 @@ def read_detections(path: str | Path, format: str = "mot", allow_empty: bool = F
 
     VisDrone categories 0 (ignored region) and 11 (others) are dropped.  An empty file is an
     error unless ``allow_empty`` (a flight where the detector saw nothing is legal, but an
-    empty file is more often a mistake).
+    empty file is more often a mistake: it is logged as a warning).  Rows repeated exactly
+    are dropped with a warning.  A VisDrone-DET (image) annotation is refused.
     """
     if format not in FORMATS:
         raise DetectionsError(
             path, f"unknown detection format {format!r}; expected mot or visdrone"
         )
-    a = _read_rows(Path(path), 7, "detection", allow_empty)
+    path = Path(path)
+    a, lines = _read_table(path, 7, "detection", allow_empty)
     if len(a) == 0:
+        logger.warning("%s: the detection file holds no detections", path)
         return Boxes.empty()
+    a, lines = _drop_duplicates(path, a, lines)
     category = None
     if format == "visdrone":
         if a.shape[1] < 8:
             raise DetectionsError(path, "visdrone rows need 8+ columns (category in column 8)")
-        category = a[:, 7].astype(np.int64)
+        c = a[:, 7]
+        bad = ~np.isfinite(c) | (c != np.round(c)) | (np.abs(c) > 1000)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise DetectionsError(
+                path,
+                f"line {lines[k]}: expected a VisDrone category id in column 8, got "
+                f"{'nothing' if np.isnan(c[k]) else f'{c[k]:g}'} (a short row?)",
+            )
+        category = c.astype(np.int64)
         keep = (category != 0) & (category != 11)
-        a, category = a[keep], category[keep]
+        a, category, lines = a[keep], category[keep], lines[keep]
+        if len(a) == 0:
+            logger.warning("%s: every row is an ignored region or 'others'", path)
     score = a[:, 6]
-    if np.any(~np.isfinite(score)):
-        raise DetectionsError(path, "a score is NaN")
+    bad = ~np.isfinite(score)
+    if bad.any():
+        raise DetectionsError(path, f"line {lines[np.flatnonzero(bad)[0]]}: a score is NaN")
     b = Boxes.from_arrays(frame=a[:, 0], ltwh=a[:, 2:6], score=score, category=category)
     logger.debug("%s: %d detections in %d frames", path, len(b), len(b.frames))
     return b

@@ -28,6 +28,7 @@ Two tracklets that overlap in time are never in one cluster: such a cluster cost
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 
 import numpy as np
@@ -38,6 +39,8 @@ from eyesky.tracking.config import ClusterConfig
 from eyesky.tracking.tracklets import TrackletView
 
 INF = float("inf")
+
+logger = logging.getLogger(__name__)
 
 
 def candidate_pairs(views: Sequence[TrackletView], config: ClusterConfig | None = None) -> IntArray:
@@ -54,10 +57,16 @@ def candidate_pairs(views: Sequence[TrackletView], config: ClusterConfig | None 
     v_first, v_last = _end_velocities(views)
     order = np.argsort(starts, kind="stable")
     s_sorted = starts[order]
+    n_dets = sum(len(v.frames) for v in views)
+    budget = max(MAX_PAIRS_PER_DETECTION * n_dets, MIN_PAIR_BUDGET)
+    los = np.searchsorted(s_sorted, ends + 1, side="left")
+    his = np.searchsorted(s_sorted, ends + cfg.max_gap, side="right")
+    # a flood of candidates (see below): each A keeps at most twice its share of the budget
+    # as it goes, so the edges held never grow with the square of the detections
+    per_a = max(2 * budget // len(views), 8) if int(np.sum(his - los)) > budget else None
     out = []
     for i in range(len(views)):
-        lo = np.searchsorted(s_sorted, ends[i] + 1, side="left")
-        hi = np.searchsorted(s_sorted, ends[i] + cfg.max_gap, side="right")
+        lo, hi = los[i], his[i]
         if hi <= lo:
             continue
         js = order[lo:hi]
@@ -74,6 +83,8 @@ def candidate_pairs(views: Sequence[TrackletView], config: ClusterConfig | None 
         )
         r = d / (S * (cfg.gate_base + cfg.gate_rate * gap[:, 0]))
         ok = r <= 1.0
+        if per_a is not None and int(ok.sum()) > per_a:
+            ok &= r <= np.partition(r, per_a - 1)[per_a - 1]
         out.append(np.c_[np.full(int(ok.sum()), i), js[ok], r[ok]])
     if not out:
         return np.zeros((0, 2), np.int64)
@@ -82,15 +93,50 @@ def candidate_pairs(views: Sequence[TrackletView], config: ClusterConfig | None 
     if cfg.max_per_tracklet > 0 and len(pairs):
         # dense scenes: only the best-gated few successors of each A and predecessors of each
         # B (the network's time is spent where a link is plausible)
-        keep = np.zeros(len(pairs), bool)
-        for col in (0, 1):
-            order = np.lexsort((r, pairs[:, col]))
-            grp = pairs[order, col]
-            first_of = np.r_[0, np.flatnonzero(np.diff(grp)) + 1]
-            rank = np.arange(len(order)) - np.repeat(first_of, np.diff(np.r_[first_of, len(order)]))
-            keep[order[rank < cfg.max_per_tracklet]] = True
-        pairs = pairs[keep]
+        keep = _rank_per_tracklet(pairs, r) < cfg.max_per_tracklet
+        pairs, r = pairs[keep], r[keep]
+    if len(pairs) > budget:
+        # Boxes overlapping their neighbours (a detector without NMS, rows repeated) make
+        # every link ambiguous: each detection is its own tracklet and the edges grow with
+        # the square of the detections, beyond what the network and the search can take.
+        # Keep the best-gated k of each tracklet, k as large as the budget allows.
+        rank = _rank_per_tracklet(pairs, r)
+        counts = np.bincount(rank)
+        k = max(int(np.searchsorted(np.cumsum(counts), budget, side="right")), 1)
+        logger.warning(
+            "%d candidate edges for %d detections (boxes duplicated or overlapping?): kept "
+            "the %d best-gated of each tracklet",
+            len(pairs),
+            n_dets,
+            k,
+        )
+        pairs = pairs[rank < k]
     return pairs
+
+
+#: Cluster-cost steps (a member or a pair looked at) the local search may take: this many
+#: per tracklet frame (a dense clean flight takes ~400, 1 s per million steps), at least the
+#: minimum.
+SEARCH_STEPS_PER_FRAME = 1000
+MIN_SEARCH_STEPS = 2_000_000
+
+#: More candidate edges than this per detection (clean flights: 2-10) is a flood of ambiguous
+#: one-box tracklets: :func:`candidate_pairs` keeps the best-gated ones.
+MAX_PAIRS_PER_DETECTION = 10
+MIN_PAIR_BUDGET = 20_000
+
+
+def _rank_per_tracklet(pairs: IntArray, r: Array) -> IntArray:
+    """(E,) the better of each edge's rank by ``r`` among its A's successors and among its
+    B's predecessors (0: the best-gated)."""
+    best = np.full(len(pairs), np.iinfo(np.int64).max)
+    for col in (0, 1):
+        order = np.lexsort((r, pairs[:, col]))
+        grp = pairs[order, col]
+        first_of = np.r_[0, np.flatnonzero(np.diff(grp)) + 1]
+        rank = np.arange(len(order)) - np.repeat(first_of, np.diff(np.r_[first_of, len(order)]))
+        np.minimum.at(best, order, rank)
+    return best
 
 
 def _end_velocities(views: Sequence[TrackletView], k: int = 10) -> tuple[Array, Array]:
@@ -130,6 +176,8 @@ class _Problem:
         self.cost: dict[tuple[int, int], float] = {
             (int(i), int(j)): float(c) for (i, j), c in zip(pairs, costs, strict=True)
         }
+        #: cluster-cost steps taken (the local search stops at a budget of them)
+        self.steps = 0
         self.nbrs: list[set[int]] = [set() for _ in range(len(starts))]
         for i, j in self.cost:
             self.nbrs[i].add(j)
@@ -141,6 +189,7 @@ class _Problem:
     def cluster_cost(self, members: list[int]) -> float:
         """Cost of a cluster given sorted by start (inf if infeasible)."""
         total = 0.0
+        self.steps += len(members)
         for k in range(len(members) - 1):
             a, b = members[k], members[k + 1]
             if self.ends[a] >= self.starts[b]:
@@ -152,6 +201,7 @@ class _Problem:
             for m in members[k + 2 :]:
                 if self.starts[m] > self.ends[a] + self.max_gap:
                     break  # sorted by start: no later member is a candidate of a
+                self.steps += 1
                 c2 = self.cost.get((a, m))
                 if c2 is not None:
                     total += self.lam * c2
@@ -261,16 +311,32 @@ def cluster_tracklets(
         return True
 
     # moves are tried along the edges the network believes (c < 0), strongest first
+    # Bounded: on boxes that overlap their neighbours (every detection its own tracklet, long
+    # chains, 10^5+ edges) the search would run for minutes; it stops at a step budget
+    # linear in the detections, keeping the moves made so far (each lowered the cost).
     edges = sorted(((e, c) for e, c in prob.cost.items() if c < 0), key=lambda kv: kv[1])
+    budget = max(MIN_SEARCH_STEPS, SEARCH_STEPS_PER_FRAME * int(np.sum(ends - starts + 1)))
     for _ in range(cfg.max_passes):
         changed = False
         for (i, j), _ in edges:
+            if prob.steps > budget:
+                break
             x, y = int(label[i]), int(label[j])
             if x != y and try_moves(x, y, i, j):
                 changed = True
         for x in list(clusters):
+            if prob.steps > budget:
+                break
             if x in clusters and len(clusters[x]) > 1 and try_break(x):
                 changed = True
+        if prob.steps > budget:
+            logger.warning(
+                "tracklet clustering stopped at its step budget (%d tracklets, %d edges: "
+                "boxes duplicated or overlapping?); the result is the best found so far",
+                n,
+                len(prob.cost),
+            )
+            break
         if not changed:
             break
     _, out = np.unique(label, return_inverse=True)
