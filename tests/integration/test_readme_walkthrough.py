@@ -105,7 +105,7 @@ def check_eval(text: str, run: str) -> dict[str, float]:
     loc = t[f"{run}: 3D localisation error [m]"]
     mot = t[f"{run}: MOT metrics"]
     cam = t[f"{run}: camera trajectory error [m]"]
-    assert list(loc[0]) == ["", "overall", "≤10 m", "≤25 m", ">25 m"]
+    assert list(loc[0]) == ["", "overall", "≤10 m", "≤25 m", ">25 m", "level", "raised"]
 
     err, err_std = mean_std(row(loc, "error [m]")["overall"])
     rel, _ = mean_std(row(loc, "error rel. camera [m]")["overall"])
@@ -119,6 +119,9 @@ def check_eval(text: str, run: str) -> dict[str, float]:
     # The bins partition the overall count.
     bins = [row(loc, "estimated / GT")[b].split(" / ") for b in ("≤10 m", "≤25 m", ">25 m")]
     assert sum(int(g) for _, g in bins) == n_gt
+    # So do level and raised true ground (grass: a slope and a raised area in view).
+    ground = [row(loc, "estimated / GT")[b].split(" / ") for b in ("level", "raised")]
+    assert sum(int(g) for _, g in ground) == n_gt and all(int(g) > 0 for _, g in ground)
 
     (m,) = mot
     ints = {k: int(m[k]) for k in ("IDSW", "Frag", "MT", "PT", "ML", "FP", "FN", "GT ids")}
@@ -265,6 +268,8 @@ def test_readme_walkthrough_runs_end_to_end(tmp_path, monkeypatch, capsys):
     t2 = tables((tmp_path / "table2" / "table2.md").read_text())
     absolute = t2["grass: absolute"]
     assert [next(iter(r.values())) for r in absolute] == list(TABLE2_METHODS)
+    assert list(absolute[0])[1:] == ["overall", "≤10 m", "≤25 m", ">25 m", "level", "raised",
+                                     "coverage"]  # fmt: skip
     for r in absolute:
         mean, _ = mean_std(r["overall"])
         # Measured 2.26-2.62 m for the five methods, coverage 96.6-99.4 %.
