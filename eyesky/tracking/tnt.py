@@ -249,6 +249,7 @@ def tnt_track(
     image-based camera motion.  Returns the tracks' boxes, ids 1..K in order of appearance.
     """
     cfg = config or TntConfig()
+    _model(cfg)  # a bad weights file fails here, before any work
     if len(dets) == 0:
         return Boxes.empty()
     tl = build_tracklets(dets, frames, cfg.tracklets)
@@ -273,6 +274,7 @@ class TntTracker:
 
     def __init__(self, config: TntConfig | None = None) -> None:
         self.config = config or TntConfig()
+        _model(self.config)  # a bad weights file fails when the tracker is built, not at frame ~16
         self._builder = TrackletBuilder(self.config.tracklets)
         self._k = 0
         # per frame in the window: boxes, tracklet labels, stabilised boxes, ref_A, hists, uids

@@ -24,12 +24,14 @@ and world-position cues are added to the clustering cost instead (:mod:`eyesky.t
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
+from eyesky.errors import EyeskyError
 from eyesky.records import Array
 from eyesky.tracking.tracklets import CHANNELS, WINDOW, TrackletView, pair_features
 
@@ -85,11 +87,42 @@ def load_trackletnet(path: str | Path | None = None) -> TrackletNet:
     a state_dict loaded with ``weights_only=True``), in eval mode."""
     p = Path(path) if path is not None else WEIGHTS
     if not p.is_file():
-        from eyesky.errors import EyeskyError
-
         raise EyeskyError(p, "TrackletNet weights not found (make them: eyesky train-trackletnet)")
+    try:
+        with warnings.catch_warnings():  # torch's pickle-protocol notes: the error says it
+            warnings.simplefilter("ignore")
+            state = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 -- torch raises many kinds for a bad file
+        # Not torch's own message: for a file it cannot read safely it advises
+        # weights_only=False, which would run whatever code the file holds.
+        raise EyeskyError(
+            p,
+            "not a TrackletNet state_dict (torch.save(model.state_dict()) of "
+            f"eyesky train-trackletnet; {type(e).__name__} reading it)",
+        ) from None
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise EyeskyError(p, f"not a TrackletNet state_dict (holds a {type(state).__name__})")
     model = TrackletNet()
-    model.load_state_dict(torch.load(p, map_location="cpu", weights_only=True))
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing or unexpected:
+        what = f"missing {missing[0]!r}" if missing else f"unexpected {unexpected[0]!r}"
+        raise EyeskyError(
+            p,
+            f"not this version's TrackletNet ({len(missing)} tensors missing, "
+            f"{len(unexpected)} unexpected: {what})",
+        )
+    for k, v in expected.items():
+        if tuple(state[k].shape) != tuple(v.shape):
+            raise EyeskyError(
+                p,
+                f"wrong-shaped TrackletNet weights: {k} is {tuple(state[k].shape)}, "
+                f"expected {tuple(v.shape)}",
+            )
+        if not bool(torch.isfinite(state[k]).all()):
+            raise EyeskyError(p, f"TrackletNet weights {k} hold NaN or infinite values")
+    model.load_state_dict(state)
     model.eval()
     return model
 
