@@ -6,6 +6,7 @@ Frame ``k`` (1-based) has video time ``(k - 1) / fps`` (FORMATS.md).
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,13 +55,68 @@ class FrameSource:
             yield Frame(k, self.time_of(k), self.read(k))
 
 
+_NUMBERED = re.compile(r"(\d+)$")
+
+
+def numbered_frames(path: Path) -> list[Path]:
+    """The frame images of a folder in frame order, numbered by their names.
+
+    Each image's name ends in its number (``000001.jpg``, ``frame_0042.png``); the first
+    number is frame 1 (files counted from 0 or 1 both start there).  Images whose names hold
+    no number (``thumbnail.jpg``) are left out with a warning; a number missing between the
+    first and the last, or given twice, is an error: renumbering the rest would pair every
+    later frame with another frame's detections and telemetry.
+    """
+    images = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not images:
+        raise FlightError(path, "no images in the frames folder")
+    numbered: dict[int, Path] = {}
+    stray: list[str] = []
+    for p in images:
+        m = _NUMBERED.search(p.stem)
+        if m is None:
+            stray.append(p.name)
+            continue
+        n = int(m.group(1))
+        if n in numbered:
+            raise FlightError(
+                path, f"{numbered[n].name} and {p.name} are both frame file number {n}"
+            )
+        numbered[n] = p
+    if stray:
+        logger.warning(
+            "%s: %d images without a frame number in their name ignored (%s)",
+            path,
+            len(stray),
+            ", ".join(stray[:3]) + (", ..." if len(stray) > 3 else ""),
+        )
+    if not numbered:
+        raise FlightError(path, "no numbered frame images (name them 000001.jpg, 000002.jpg, ...)")
+    numbers = sorted(numbered)
+    first, last = numbers[0], numbers[-1]
+    if last - first + 1 != len(numbers):
+        gap = next(a for a, b in zip(numbers, numbers[1:], strict=False) if b != a + 1)
+        missing = last - first + 1 - len(numbers)
+        raise FlightError(
+            path,
+            f"{missing} frame files missing: numbers jump from {gap} ({numbered[gap].name}) "
+            f"to {numbers[numbers.index(gap) + 1]} (frames are numbered by their file names)",
+        )
+    if first > 1:
+        logger.warning(
+            "%s: the first frame file is number %d (%s): it is frame 1",
+            path,
+            first,
+            numbered[first].name,
+        )
+    return [numbered[n] for n in numbers]
+
+
 class ImageFolder(FrameSource):
-    """A folder of images sorted by name."""
+    """A folder of images numbered by their names (:func:`numbered_frames`)."""
 
     def __init__(self, path: Path, fps: float) -> None:
-        files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        if not files:
-            raise FlightError(path, "no images in the frames folder")
+        files = numbered_frames(path)
         first = _imread(files[0])
         super().__init__(path, fps, first.shape[1], first.shape[0], len(files))
         self.files = files
