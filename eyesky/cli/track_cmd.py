@@ -25,10 +25,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import dataclasses
+    from pathlib import Path
 
     from eyesky.config import load_config
+    from eyesky.errors import EyeskyError
     from eyesky.io.detections import read_detections, write_tracks
 
+    out = Path(args.out)
+    if out.is_dir():
+        raise EyeskyError(out, "--out is a folder; give the tracks file to write (e.g. tracks.txt)")
+    if not out.parent.is_dir():
+        raise EyeskyError(out, f"--out: the folder {out.parent} does not exist")
+    if args.fps is not None and not args.fps > 0:
+        raise EyeskyError("--fps", f"expected a positive frame rate, got {args.fps}")
     config = load_config(args.config)
     dets = read_detections(args.detections, args.format, allow_empty=True)
     if config.tracker.method == "iou":
@@ -47,6 +56,9 @@ def run(args: argparse.Namespace) -> int:
             fps = fps or frames.fps
         cfg = dataclasses.replace(config.tnt, fps=fps or 30.0)
         tracks = tnt_track(dets, frames, cfg)
-    write_tracks(args.out, tracks, no_world="-1")
+    try:
+        write_tracks(out, tracks, no_world="-1")
+    except OSError as e:
+        raise EyeskyError(out, f"cannot write the tracks ({e.strerror})") from None
     print(f"wrote {args.out}: {len(set(tracks.id.tolist()))} tracks, {len(tracks)} boxes")
     return 0

@@ -1,4 +1,5 @@
-"""``eyesky train-trackletnet [--out PATH] [--seed 0] [--epochs 8]``: train TrackletNet.
+"""``eyesky train-trackletnet [--data DIR] [--out PATH] [--seed 0] [--epochs 8]``: train
+TrackletNet.
 
 Pairs from the MDMT ground truth (all sequences but the benchmark's held-out ones) and any
 ``--gt`` files (e.g. simulated flights' ``gt/gt.txt``); same seed, same weights.
@@ -14,7 +15,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "train-trackletnet",
         help="train TrackletNet (TNT's pair likelihood) on real drone trajectories (CPU, minutes)",
     )
-    p.add_argument("--out", help="weights file to write (default: the package's shipped file)")
+    p.add_argument(
+        "--out",
+        default="trackletnet.pt",
+        help="weights file to write (default: trackletnet.pt in the current folder; use it "
+        "with tnt.weights in --config); never the package's shipped file unless named",
+    )
+    p.add_argument(
+        "--data",
+        help="folder of MDMT ground-truth files (<sequence>.txt; default: "
+        "../shared/data/mdmt_multidrone_mot_gt/gt_mot beside the source tree)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--epochs", type=int, default=8)
     p.add_argument(
@@ -29,12 +40,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from eyesky.tracking.trackletnet import WEIGHTS
-    from eyesky.tracking.train import HELD_OUT, train_trackletnet
+    from pathlib import Path
 
-    out = args.out or WEIGHTS
+    from eyesky.tracking.train import HELD_OUT, MDMT_DIR, train_trackletnet
+
+    out = Path(args.out)
+    root = Path(args.data) if args.data else MDMT_DIR
     res = train_trackletnet(
         out=out,
+        root=root,
         seed=args.seed,
         epochs=args.epochs,
         sequences=args.sequences,

@@ -208,6 +208,45 @@ class _Problem:
         return total
 
 
+#: Above this many entries (8 bytes each) the chain cover is solved on the sparse edges.
+MAX_DENSE_ASSIGNMENT = 4_000_000
+
+
+def _min_cost_links(gi: IntArray, gj: IntArray, c: Array) -> list[tuple[int, int]]:
+    """The links (a, b) of least total cost, each tracklet at most one successor and one
+    predecessor, from the edges ``gi -> gj`` of cost ``c < 0`` (not linking costs 0)."""
+    rows, ri = np.unique(gi, return_inverse=True)
+    cols, ci = np.unique(gj, return_inverse=True)
+    R, C = len(rows), len(cols)
+    if R * C <= MAX_DENSE_ASSIGNMENT:
+        M = np.zeros((R, C))
+        np.minimum.at(M, (ri, ci), c)
+        r, k = linear_sum_assignment(M)
+        return [(int(rows[a]), int(cols[b])) for a, b in zip(r, k, strict=True) if M[a, b] < 0]
+    # A long flight's dense matrix would take GBs: the same problem as a full matching on
+    # the sparse edges, each real row also free to take its own dummy column (no successor),
+    # each real column its dummy row (no predecessor), the dummies pairing where a real edge
+    # is taken; all weights shifted by one constant (every full matching has R + C edges)
+    # so that none is 0 (a sparse matrix's zeros are missing edges).
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
+    order = np.lexsort((c, ci, ri))  # one edge per (row, column): its least cost
+    ri, ci, c = ri[order], ci[order], c[order]
+    first = np.r_[True, (np.diff(ri) != 0) | (np.diff(ci) != 0)]
+    ri, ci, c = ri[first], ci[first], c[first]
+    shift = 1.0 - float(c.min())
+    e = np.arange(R)
+    f = np.arange(C)
+    row = np.r_[ri, e, R + f, R + ci]
+    col = np.r_[ci, C + e, f, C + ri]
+    w = np.r_[c, np.zeros(R + C + len(c))] + shift
+    A = coo_matrix((w, (row, col)), shape=(R + C, C + R)).tocsr()
+    r, k = min_weight_full_bipartite_matching(A)
+    real = (r < R) & (k < C)
+    return [(int(rows[a]), int(cols[b])) for a, b in zip(r[real], k[real], strict=True)]
+
+
 def cluster_tracklets(
     starts: IntArray,
     ends: IntArray,
@@ -237,14 +276,8 @@ def cluster_tracklets(
     good = costs < 0
     if good.any():
         gi, gj = pairs[good, 0], pairs[good, 1]
-        rows, ri = np.unique(gi, return_inverse=True)
-        cols, ci = np.unique(gj, return_inverse=True)
-        M = np.zeros((len(rows), len(cols)))  # not linking costs 0
-        np.minimum.at(M, (ri, ci), costs[good])
-        r, c = linear_sum_assignment(M)
-        for a, b in zip(r, c, strict=True):
-            if M[a, b] < 0:
-                succ[rows[a]] = cols[b]
+        for a, b in _min_cost_links(gi, gj, costs[good]):
+            succ[a] = b
     has_pred = np.zeros(n, bool)
     has_pred[succ[succ >= 0]] = True
     clusters: dict[int, list[int]] = {}

@@ -55,6 +55,7 @@ from eyesky.tracking.tracklets import (
     FrameReader,
     TrackletBuilder,
     Tracklets,
+    TrackletView,
     bhattacharyya,
     build_tracklets,
     pair_feature_stack,
@@ -78,6 +79,23 @@ def _model(cfg: TntConfig) -> object:
         torch.set_num_threads(1)  # small batches: threads cost more than they give
         _MODELS[key] = load_trackletnet(key)
     return _MODELS[key]
+
+
+#: Pairs whose features are held at once (3 kB each): 10^6 detection rows make ~10^7 pairs,
+#: whose features in one array would take tens of GB.
+FEATURE_CHUNK = 32_768
+
+
+def _pair_probabilities(cfg: TntConfig, views: list[TrackletView], pairs: IntArray) -> Array:
+    """TrackletNet's P(same object) (P,) of ``pairs``, in chunks of bounded memory."""
+    from eyesky.tracking.trackletnet import pair_probabilities
+
+    model = _model(cfg)
+    out = [np.zeros(0)]
+    for k in range(0, len(pairs), FEATURE_CHUNK):
+        feats = pair_feature_stack(views, pairs[k : k + FEATURE_CHUNK])
+        out.append(pair_probabilities(model, feats))  # type: ignore[arg-type]
+    return np.concatenate(out)
 
 
 @dataclass(frozen=True)
@@ -106,8 +124,6 @@ def _cluster(
     the pair's 64-frame window) with A, B the builder's ``global_label`` of each tracklet;
     a pair's features depend on nothing else, so a sliding window evaluates only new pairs.
     """
-    from eyesky.tracking.trackletnet import pair_probabilities
-
     views = tracklet_views(tl)
     n_t = len(views)
     if n_t == 0:
@@ -115,8 +131,7 @@ def _cluster(
     members = tl.members()
     pairs = candidate_pairs(views, cfg.cluster)
     if cache is None or global_label is None:
-        feats = pair_feature_stack(views, pairs)
-        prob = pair_probabilities(_model(cfg), feats)  # type: ignore[arg-type]
+        prob = _pair_probabilities(cfg, views, pairs)
     else:
         g = np.zeros(n_t, np.int64)
         g[tl.label] = global_label
@@ -129,8 +144,7 @@ def _cluster(
             keys.append((int(g[i]), int(g[j]), a0, b1))
         todo = [q for q, key in enumerate(keys) if key not in cache]
         if todo:
-            feats = pair_feature_stack(views, pairs[todo])
-            new = pair_probabilities(_model(cfg), feats)  # type: ignore[arg-type]
+            new = _pair_probabilities(cfg, views, pairs[todo])
             for q, p_q in zip(todo, new, strict=True):
                 cache[keys[q]] = float(p_q)
         prob = np.array([cache[key] for key in keys], dtype=float)

@@ -27,6 +27,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from torch import nn
 
+from eyesky.errors import EyeskyError
 from eyesky.io.detections import read_ground_truth
 from eyesky.records import Array, Boxes, IntArray
 from eyesky.tracking.clustering import candidate_pairs
@@ -45,6 +46,9 @@ log = logging.getLogger(__name__)
 MDMT_DIR = (
     Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "mdmt_multidrone_mot_gt"
 ).resolve() / "gt_mot"
+
+#: Fewer training pairs than this is no training set (MDMT gives ~10^5).
+MIN_PAIRS = 10
 
 #: Held out from training (both drones of three scenes): the benchmark's test set.
 HELD_OUT: tuple[str, ...] = ("34-1", "34-2", "57-1", "57-2", "62-1", "62-2")
@@ -227,6 +231,8 @@ def train_trackletnet(
     state_dict to ``out`` (None: do not write).  Same seed, same weights."""
     torch.set_num_threads(1)
     tic = time.perf_counter()
+    if sequences is None and not extra_gt and not Path(root).is_dir():
+        raise EyeskyError(root, "training data folder not found (give it with --data)")
     names = list(sequences) if sequences is not None else training_sequences(root)
     held = sorted(set(names) & set(HELD_OUT))
     if held:
@@ -236,6 +242,13 @@ def train_trackletnet(
     rng = np.random.default_rng(seed)
     data = build_pairs(gts, rng, realisations)
     log.info("%d pairs (%d positive) from %d sequences", len(data.y), int(data.y.sum()), len(gts))
+    if len(data.y) < MIN_PAIRS or data.y.sum() == 0 or data.y.sum() == len(data.y):
+        # 0 pairs "trained" a network of random weights, which then replaced the shipped one
+        raise EyeskyError(
+            root,
+            f"{len(data.y)} training pairs ({int(data.y.sum())} positive) from {len(gts)} "
+            f"ground-truth files: nothing to train on (need {MIN_PAIRS}+, both kinds)",
+        )
     res = fit(data, seed=seed, epochs=epochs, max_steps=max_steps)
     if out is not None:
         p = Path(out)

@@ -140,3 +140,25 @@ def test_clustering_is_bounded_on_a_flood(rng, caplog):
         labels = cluster_tracklets(starts, ends, pairs, costs)
     assert time.perf_counter() - tic < 15.0
     assert len(labels) == n
+
+
+def test_sparse_chain_cover_equals_the_dense_one(rng, monkeypatch):
+    import eyesky.tracking.clustering as clustering
+
+    for _ in range(6):
+        n = 120
+        starts = rng.integers(1, 300, n)
+        ends = starts + rng.integers(0, 20, n)
+        i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        ok = (starts[j] > ends[i]) & (starts[j] - ends[i] <= 40)
+        pairs = np.c_[i[ok], j[ok]]
+        costs = rng.normal(0.0, 2.0, len(pairs))
+        cfg = clustering.ClusterConfig(max_passes=0)
+        dense = cluster_tracklets(starts, ends, pairs, costs, cfg)
+        monkeypatch.setattr(clustering, "MAX_DENSE_ASSIGNMENT", 0)
+        sparse = cluster_tracklets(starts, ends, pairs, costs, cfg)
+        monkeypatch.undo()
+        cost = [
+            clustering.total_cost(lab, starts, ends, pairs, costs, 0.0) for lab in (dense, sparse)
+        ]
+        assert cost[1] == pytest.approx(cost[0])
