@@ -115,14 +115,15 @@ def candidate_pairs(views: Sequence[TrackletView], config: ClusterConfig | None 
 
 
 #: Cluster-cost steps (a member or a pair looked at) the local search may take: this many
-#: per tracklet frame (a dense clean flight takes ~400, 1 s per million steps), at least the
-#: minimum.
-SEARCH_STEPS_PER_FRAME = 1000
+#: per tracklet frame (a dense clean MDMT flight takes ~400, a simulated 150-frame flight with
+#: false positives ~1500; 1 s per million steps), at least the minimum.
+SEARCH_STEPS_PER_FRAME = 5000
 MIN_SEARCH_STEPS = 2_000_000
 
-#: More candidate edges than this per detection (clean flights: 2-10) is a flood of ambiguous
+#: More candidate edges than this per detection (clean MDMT: 2-10; simulated flights with
+#: false positives and crowds: up to ~15) is a flood of ambiguous
 #: one-box tracklets: :func:`candidate_pairs` keeps the best-gated ones.
-MAX_PAIRS_PER_DETECTION = 10
+MAX_PAIRS_PER_DETECTION = 40
 MIN_PAIR_BUDGET = 20_000
 
 

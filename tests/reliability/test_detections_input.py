@@ -11,7 +11,12 @@ import pytest
 from eyesky.errors import DetectionsError
 from eyesky.io.detections import read_detections, read_ground_truth, write_detections
 from eyesky.records import Boxes
-from eyesky.tracking.clustering import candidate_pairs, cluster_tracklets
+from eyesky.tracking.clustering import (
+    MAX_PAIRS_PER_DETECTION,
+    MIN_PAIR_BUDGET,
+    candidate_pairs,
+    cluster_tracklets,
+)
 from eyesky.tracking.tracklets import TrackletView
 
 
@@ -118,7 +123,7 @@ def test_candidate_edges_are_bounded_on_a_flood_of_overlapping_boxes(rng, caplog
     views = _flood(rng)
     with caplog.at_level(logging.WARNING):
         pairs = candidate_pairs(views)
-    assert len(pairs) <= max(10 * len(views), 20_000)
+    assert len(pairs) <= max(MAX_PAIRS_PER_DETECTION * len(views), MIN_PAIR_BUDGET)
     assert "boxes duplicated or overlapping" in caplog.text
     caplog.clear()
     with caplog.at_level(logging.WARNING):
