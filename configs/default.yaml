@@ -163,7 +163,24 @@ estimator:               # the joint estimator (localizer.method: joint)
   drone_max_speed: 15.0      # without VO and GPS: how fast the drone may move [m/s]
   drone_max_turn_rate: 1.5   # ... and turn [rad/s]
   footpoint_sigma_px: 2.0    # box bottom-centre noise [px], at least ...
-  footpoint_sigma_box: 0.03  # ... this fraction of the box height
+  footpoint_extent: true     # the box's bottom edge images the footprint's near edge, a class
+                             #   radius short of the centre (factors/extent_footpoint.py);
+                             #   false: the paper's point footpoint
+  footprint:                 # footprint radius per class [m]: mean half-extent along the view,
+                             #   (2/pi)(L/2 + W/2) for a typical L x W; a 0.25 m disc for people
+    pedestrian: 0.25         # a person's feet and shoulders
+    people: 0.25             # ... a group member
+    bicycle: 0.76            # 1.8 x 0.6 m
+    car: 2.0                 # 4.5 x 1.8 m
+    van: 2.23                # 5 x 2 m
+    truck: 3.02              # 7 x 2.5 m
+    tricycle: 1.18           # 2.5 x 1.2 m
+    awning_tricycle: 1.18    # 2.5 x 1.2 m
+    bus: 4.63                # 12 x 2.55 m
+    motor: 0.89              # 2 x 0.8 m
+    other: 0.0               # classes not named: a point
+  footpoint_sigma_box: 0.1  # ... this fraction of the box height (box bottoms scatter by
+                            #   0.05-0.2 heights about the footprint edge, measured)
   footpoint_robust_k: 2.0    # Huber threshold on footpoints (whitened)
   on_ground_sigma: 0.1       # how far an object's ground point may be off its ground plane [m]
   ground_sigma_normal: 0.02  # default plane-observation normal noise [rad]

@@ -16,6 +16,8 @@ module                 factor                                    keys
 ``gps``                ``GPSFactor``, robust noise               Pose3
 ``plane``              ``OrientedPlane3Factor``                  Pose3, OrientedPlane3
 ``footpoint``          ``GenericProjectionFactorCal3_S2``        Pose3, Point3
+``extent_footpoint``   ``CustomFactor`` (the footprint's near     Pose3, Point3
+                       edge; radius 0: ``footpoint``)
 ``motion``             ``WnoaMotionFactorPoint3``                Point3 ×4 (p, v, p', v')
 ``point_on_plane``     ``CustomFactor`` (or a linearised         Point3, OrientedPlane3
                        ``LinearContainerFactor``)
@@ -42,6 +44,7 @@ from .compass import (
     make_compass_prior,
     yaw_bias_of,
 )
+from .extent_footpoint import make_extent_footpoint_factor
 from .footpoint import calibration, make_footpoint_factor
 from .gps import make_gps_factor
 from .gps_velocity import make_gps_velocity_factor
@@ -68,6 +71,7 @@ __all__ = [
     "make_bias_walk",
     "make_compass_attitude_factor",
     "make_compass_prior",
+    "make_extent_footpoint_factor",
     "make_footpoint_factor",
     "make_gps_factor",
     "make_gps_velocity_factor",

@@ -83,6 +83,15 @@ def make_footpoint_factor(
     ``sigma_px``: pixel sigma, or ``(σ_u, σ_v)`` (a box's bottom edge jitters more than its
     centre column).  ``robust_k``: Huber threshold (whitened units) or None.
     """
+    uv_arr, noise = pixel_noise(uv, sigma_px, robust_k)
+    return gtsam.GenericProjectionFactorCal3_S2(uv_arr, noise, pose_key, point_key, K, False, False)
+
+
+def pixel_noise(
+    uv: ArrayLike, sigma_px: float | tuple[float, float], robust_k: float | None
+) -> tuple[Array, gtsam.noiseModel.Base]:
+    """A footpoint pixel checked (finite, (2,)) and its noise model: diagonal ``sigma_px``
+    [px] (or ``(σ_u, σ_v)``), Huber-robust at ``robust_k`` (whitened) unless None."""
     uv_arr = np.asarray(uv, dtype=float)
     if uv_arr.shape != (2,) or not np.all(np.isfinite(uv_arr)):
         raise ValueError(f"footpoint must be a finite (2,) pixel, got {uv_arr!r}")
@@ -94,4 +103,4 @@ def make_footpoint_factor(
         noise = gtsam.noiseModel.Robust.Create(
             gtsam.noiseModel.mEstimator.Huber.Create(robust_k), noise
         )
-    return gtsam.GenericProjectionFactorCal3_S2(uv_arr, noise, pose_key, point_key, K, False, False)
+    return uv_arr, noise

@@ -6,12 +6,41 @@ config without importing the backend, and :mod:`eyesky.backend.estimator` import
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 from eyesky._validate import at_least, in_range, non_negative, positive
 
-__all__ = ["EstimatorConfig"]
+__all__ = ["EstimatorConfig", "FootprintConfig"]
+
+
+@dataclass(frozen=True)
+class FootprintConfig:
+    """Footprint radius per class [m]: how far the box's bottom edge (the footprint's near
+    edge, :mod:`eyesky.factors.extent_footpoint`) lies from the ground point under the
+    object's centre.  A rectangle L x W seen from a random heading has a mean half-extent along
+    the view of (2/π)(L/2 + W/2); the defaults are that for a class's typical size (car
+    4.5 x 1.8 m, van 5 x 2, truck 7 x 2.5, bus 12 x 2.55, motor 2 x 0.8, bicycle 1.8 x 0.6,
+    tricycles 2.5 x 1.2) and a 0.25 m disc for people; ``other``: classes not named."""
+
+    pedestrian: float = 0.25
+    people: float = 0.25
+    bicycle: float = 0.76
+    car: float = 2.0
+    van: float = 2.23
+    truck: float = 3.02
+    tricycle: float = 1.18
+    awning_tricycle: float = 1.18
+    bus: float = 4.63
+    motor: float = 0.89
+    other: float = 0.0
+
+    def __post_init__(self) -> None:
+        non_negative(self, *(f for f in self.__dataclass_fields__))
+
+    def radius(self, label: str) -> float:
+        """The radius of a VisDrone class name (``awning-tricycle`` etc.)."""
+        return float(getattr(self, label.replace("-", "_"), self.other))
 
 
 @dataclass(frozen=True)
@@ -51,7 +80,13 @@ class EstimatorConfig:
     drone_max_speed: float = 15.0
     drone_max_turn_rate: float = 1.5
     footpoint_sigma_px: float = 2.0
-    footpoint_sigma_box: float = 0.03
+    # The box's bottom edge is the footprint's near edge (eyesky.factors.extent_footpoint),
+    # with the class radii of ``footprint``; false: the paper's point footpoint.
+    footpoint_extent: bool = True
+    footprint: FootprintConfig = field(default_factory=FootprintConfig)
+    # Measured: box bottom edges against the true footprint edge's projection scatter by
+    # 0.05-0.20 box heights (simulated detector, TNT tracks; pedestrians, cars, buses).
+    footpoint_sigma_box: float = 0.1
     footpoint_robust_k: float = 2.0
     on_ground_sigma: float = 0.1
     ground_sigma_normal: float = 0.02

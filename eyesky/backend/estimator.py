@@ -527,7 +527,11 @@ class _Builder:
         Gr = new.atPose3(G(o.region)) if new.exists(G(o.region)) else est.atPose3(G(o.region))
         prev = self.tracks.get(o.id)
         linked = prev is not None and t - prev.time <= cfg.max_link_gap_s and alive(P(prev.n))
+        radius = cfg.footprint.radius(o.category.label) if cfg.footpoint_extent else 0.0
         p0 = self._backproject(o.uv, X_init, Gr)
+        if p0 is not None and radius > 0.0:
+            # The ray meets the ground at the footprint's near edge: the centre lies beyond.
+            p0 = _beyond_near_edge(p0, np.asarray(X_init.translation(), float), radius)
         if linked and p0 is not None:
             # Gate: a tracker ID switch (or a detection on something else) must not be welded
             # to the track by the stiff motion model; it starts a new object segment instead.
@@ -562,7 +566,9 @@ class _Builder:
             stamps[key] = t
         sigma = max(cfg.footpoint_sigma_px, cfg.footpoint_sigma_box * float(o.ltwh[3]))
         graph.add(
-            factors.make_footpoint_factor(X(k), P(n), o.uv, self.K, sigma, cfg.footpoint_robust_k)
+            factors.make_extent_footpoint_factor(
+                X(k), P(n), o.uv, self.K, radius, sigma, cfg.footpoint_robust_k
+            )
         )
         for f in factors.make_on_ground_factors(P(n), G(o.region), Q(n), cfg.on_ground_sigma):
             graph.add(f)
@@ -596,6 +602,14 @@ class _Builder:
         if not 0.0 < s < 2000.0:
             return None
         return c + s * d
+
+
+def _beyond_near_edge(world_p_edge: Array, world_p_cam: Array, radius: float) -> Array:
+    """The centre ground point ``radius`` [m] beyond a footprint's near edge, seen from the
+    camera (the inverse of :func:`eyesky.factors.extent_footpoint.near_edge`)."""
+    h = (world_p_edge - world_p_cam) * np.array([1.0, 1.0, 0.0])
+    n = float(np.linalg.norm(h))
+    return world_p_edge if n < 0.01 else world_p_edge + radius * h / n
 
 
 def _object_states(

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from eyesky.factors.extent_footpoint import near_edge
 from eyesky.frames import world_R_cam
 from eyesky.records import (
     Camera,
@@ -38,6 +39,7 @@ def world(
     plane_height_noise: float = 0.0,
     accel_psd: float = 0.0,
     yaw_bias_deg: float = 0.0,
+    footprint_m: float = 0.25,
     yaw_noise_deg: float = 0.0,
     vo_noise: tuple[float, float] | None = None,
     gps_velocity_hz: float = 0.0,
@@ -56,7 +58,8 @@ def world(
     ``yaw_bias_deg``: the logged yaw is the true yaw plus this (a compass's bias), and white
     ``yaw_noise_deg``.  ``vo_noise``: (rot [rad], trans [m]) per frame: VO from the true poses.
     ``gps_velocity_hz``: GPS velocity fixes at this rate (white ``gps_velocity_noise`` [m/s]),
-    each in the first frame at or after it.
+    each in the first frame at or after it.  ``footprint_m``: the objects (pedestrians) have
+    a footprint of this radius, and each box's bottom edge images its near edge.
     """
     meas, truth = [], {}
     starts = rng.uniform([-12, 25], [12, 40], (objects, 2))
@@ -91,7 +94,8 @@ def world(
             xy = xys[j] if accel_psd else starts[j] + vels[j] * t
             p = np.array([xy[0], xy[1], s * xy[1]])  # a slope rising to the north
             cam_p = R.T @ (p - c)
-            uv = CAMERA.project(cam_p[None])[0]
+            # The box's bottom edge images the footprint's near edge (a person's 0.25 m).
+            uv = CAMERA.project((R.T @ (near_edge(p, c, footprint_m) - c))[None])[0]
             if not (0 <= uv[0] < CAMERA.width and 0 <= uv[1] < CAMERA.height):
                 continue
             pts[j + 1] = p
