@@ -34,11 +34,11 @@ def test_run_and_score_a_simulated_flight(sloped_flight, tmp_path):
     """The default run (VO, ground planes, TNT, joint estimator) against the truth, and against
     the paper's flat-ground back-projection on the same flight and tracks.
 
-    Measured (grass seed 3, 150 frames, 480x270): joint 2.28 m absolute / 1.14 m relative to
-    the camera, flat 2.48 / 1.48, joint without ground observations 2.96 / 2.45; coverage 0.976,
+    Measured (grass seed 3, 150 frames, 480x270): joint 1.98 m absolute / 0.98 m relative to
+    the camera, flat 2.48 / 1.48, joint without ground observations 2.63 / 2.19; coverage 0.976,
     MOTA 0.782, IDF1 0.894, camera RMSE 1.37 m; 54 plane observations, VO on 128 of 150
     frames.  The bounds sit at about 1.5x those figures, and the comparison with flat fails if
-    the localiser is flat (ratio 1.0) or the ground observations are off (relative 2.45 m).
+    the localiser is flat (ratio 1.0) or the ground observations are off (relative 2.19 m).
     """
     out = tmp_path / "run"
     progress = []
@@ -65,7 +65,7 @@ def test_run_and_score_a_simulated_flight(sloped_flight, tmp_path):
     report = evaluate_run(out, sloped_flight)
     loc = report.localization
     assert loc.coverage[0] > 0.9
-    assert loc.absolute.overall.mean < 3.4 and loc.relative.overall.mean < 1.7
+    assert loc.absolute.overall.mean < 3.0 and loc.relative.overall.mean < 1.5
     assert report.mot.mota > 0.7 and report.mot.idf1 > 0.8
     assert report.trajectory["none"].rmse < 2.1  # the joint camera: GPS + baro + VO
     text = report.to_markdown()
@@ -90,8 +90,8 @@ def test_run_and_score_a_simulated_flight(sloped_flight, tmp_path):
     flat = evaluate_run(tmp_path / "flat", sloped_flight).localization
     assert read_json(tmp_path / "flat" / "ground.json")["model"] == "flat"
     assert flat.coverage[0] == pytest.approx(loc.coverage[0], abs=0.02)  # the same tracks
-    # Joint with the ground beats flat back-projection, camera-relative (measured 0.77).
-    assert loc.relative.overall.mean < 0.87 * flat.relative.overall.mean
+    # Joint with the ground beats flat back-projection, camera-relative (measured 0.66).
+    assert loc.relative.overall.mean < 0.8 * flat.relative.overall.mean
     assert loc.absolute.overall.mean < flat.absolute.overall.mean
 
 
@@ -138,9 +138,9 @@ def test_reoptimize_a_recorded_run_without_its_video(small_flight, tmp_path, cap
     objs = read_objects(tmp_path / "re" / "objects.csv")
     assert objs and all(np.isfinite(o.sigma).all() for o in objs)  # batch marginals
     report = evaluate_run(tmp_path / "re", small_flight)
-    # Measured: 1.56 m absolute, camera RMSE 1.05 m, coverage 0.99 (bounds ~1.5x).
+    # Measured: 1.52 m absolute, camera RMSE 1.05 m, coverage 0.99 (bounds ~1.5x).
     assert report.localization.coverage[0] > 0.9
-    assert report.localization.absolute.overall.mean < 2.4
+    assert report.localization.absolute.overall.mean < 2.3
     assert report.trajectory["none"].rmse < 1.6
     # The same folder in and out is refused; a run without measurements is a clear error.
     assert main(["-q", "reoptimize", str(tmp_path / "re"), "--out", str(tmp_path / "re")]) == 1
@@ -173,7 +173,7 @@ def test_joint_online_and_offline_runs(small_flight, tmp_path, capsys):
         reports[mode] = evaluate_run(out, small_flight)
         assert reports[mode].localization.coverage[0] > 0.9
     on, off = (reports[m].localization.absolute.overall.mean for m in ("online", "offline"))
-    assert on < 2.4 and off < 2.4  # measured 1.61 and 1.56 m
+    assert on < 2.3 and off < 2.3  # measured 1.53 and 1.52 m
     assert off <= on * 1.1  # batch over the whole flight is not worse than the window
     assert "offline (batch LM)" in (tmp_path / "offline" / "summary.json").read_text()
 
