@@ -5,10 +5,20 @@ from __future__ import annotations
 
 import sys
 
-from benchmarks import backend, frontend, map3d, memory, pipeline, telemetry, tracking
+from benchmarks import (
+    ablation,
+    backend,
+    frontend,
+    map3d,
+    memory,
+    pipeline,
+    telemetry,
+    tracking,
+)
 
 BENCHMARKS = {
     "backend": backend.main,
+    "ablation": ablation.main,
     "frontend": frontend.main,
     "pipeline": pipeline.main,
     "memory": memory.main,
