@@ -378,8 +378,8 @@ def _plaza_terrace(
     placed: list[Array] = []
     R_pl = np.array([[np.cos(p_yaw), -np.sin(p_yaw)], [np.sin(p_yaw), np.cos(p_yaw)]])
     for level in want:
-        best: tuple[float, Array, Array] | None = None
-        for _attempt in range(60):
+
+        def draw(level: str = level) -> tuple[Array, Array] | None:
             if level == "top":
                 m = edge / 2 + 1.0
                 loc = rng.uniform([-hx + m, -hy + m], [hx - m, hy - m])
@@ -390,24 +390,15 @@ def _plaza_terrace(
                 k0, start_xy = _image_ground_point(view, camera, rng)
                 h0 = float(terrain.height(*start_xy))
                 if not off_terrace(start_xy) or (level == "up") != (h0 > 0.3):
-                    continue
+                    return None
                 area_c, area_r, allowed = start_xy, 5.0, off_terrace
             if not allowed(start_xy):
-                continue
+                return None
             sp = float(rng.uniform(*scene.pedestrian_speed_mps))
             head = float(rng.uniform(-np.pi, np.pi))
-            xy, yaw = _walk(start_xy, k0, head, sp, view.t, rng, area_c, area_r, allowed, 0.3)
-            sep = _separation(xy, placed)
-            if best is None or sep > best[0]:
-                best = (sep, xy, yaw)
-            if sep > 1.0:
-                break
-        if best is None:
-            continue
-        _, xy, yaw = best
-        placed.append(xy)
-        actors.append(Actor(len(actors) + 1, PEDESTRIAN, SIZES[PEDESTRIAN], xy, yaw,
-                            _person_colours(rng), "walker"))  # fmt: skip
+            return _walk(start_xy, k0, head, sp, view.t, rng, area_c, area_r, allowed, 0.3)
+
+        _add_walker(actors, placed, _spread_walk(draw, placed, 60), rng)
 
     # paving: the plaza around the flight, the terrace top with its own joints
     cm = C[view.kmid]
@@ -427,24 +418,50 @@ def _field_walkers(
     actors: list[Actor] = []
     placed: list[Array] = []
     for _ in range(scene.n_pedestrians):
-        best: tuple[float, Array, Array] | None = None
-        for _attempt in range(25):
+
+        def draw() -> tuple[Array, Array]:
             k0, start_xy = _image_ground_point(view, camera, rng)
             sp = float(rng.uniform(*scene.pedestrian_speed_mps))
             head = float(rng.uniform(-np.pi, np.pi))
-            xy, yaw = _walk(start_xy, k0, head, sp, view.t, rng, start_xy, 5.0)
-            sep = _separation(xy, placed)
-            if best is None or sep > best[0]:
-                best = (sep, xy, yaw)
-            if sep > 1.0:
-                break
-        if best is None:
-            continue
-        _, xy, yaw = best
-        placed.append(xy)
-        actors.append(Actor(len(actors) + 1, PEDESTRIAN, SIZES[PEDESTRIAN], xy, yaw,
-                            _person_colours(rng), "walker"))  # fmt: skip
+            return _walk(start_xy, k0, head, sp, view.t, rng, start_xy, 5.0)
+
+        _add_walker(actors, placed, _spread_walk(draw, placed, 25), rng)
     return actors
+
+
+def _spread_walk(
+    draw: Callable[[], tuple[Array, Array] | None], placed: list[Array], attempts: int
+) -> tuple[Array, Array] | None:
+    """Up to ``attempts`` candidate walks ``(xy, yaw)`` from ``draw`` (None: rejected): the
+    first more than 1 m from every placed walker throughout, else the farthest; None if all
+    were rejected."""
+    best: tuple[float, Array, Array] | None = None
+    for _attempt in range(attempts):
+        walk = draw()
+        if walk is None:
+            continue
+        xy, yaw = walk
+        sep = _separation(xy, placed)
+        if best is None or sep > best[0]:
+            best = (sep, xy, yaw)
+        if sep > 1.0:
+            break
+    return None if best is None else (best[1], best[2])
+
+
+def _add_walker(
+    actors: list[Actor],
+    placed: list[Array],
+    walk: tuple[Array, Array] | None,
+    rng: np.random.Generator,
+) -> None:
+    """A pedestrian on ``walk`` (nothing if None), with its own clothes' colours."""
+    if walk is None:
+        return
+    xy, yaw = walk
+    placed.append(xy)
+    actors.append(Actor(len(actors) + 1, PEDESTRIAN, SIZES[PEDESTRIAN], xy, yaw,
+                        _person_colours(rng), "walker"))  # fmt: skip
 
 
 __all__ = ["make_testbed_layout"]
