@@ -56,9 +56,9 @@ from eyesky.factors import compass_frame
 from eyesky.factors.ground_frame import plane_measurement
 from eyesky.io.detections import read_ground_truth, read_tracks
 from eyesky.io.flight import load_flight
-from eyesky.io.outputs import attach_world, read_measurements, read_objects_3d, read_tum
+from eyesky.io.outputs import attach_world, read_frame_measurements, read_objects_3d, read_tum
 from eyesky.pipeline import run_flight
-from eyesky.records import Boxes, FrameEstimate, FrameMeasurements, Trajectory
+from eyesky.records import Boxes, FrameEstimate, Trajectory
 from eyesky.sim import simulate_flight
 from eyesky.sim.oracle import add_oracle_observations, cell_of, cell_plane, match_to_truth
 from eyesky.sim.terrain import Terrain
@@ -198,7 +198,7 @@ def run_one(
     )
     gt_cam = read_tum(flight / "gt" / "camera.tum")
     fps = fl.manifest.fps or 30.0  # type: ignore[attr-defined]
-    meas = [FrameMeasurements.from_json(d) for d in read_measurements(run / "measurements.jsonl")]
+    meas = read_frame_measurements(run / "measurements.jsonl")
     meas = add_oracle_observations(flight, meas, np.random.default_rng(seed))
 
     def score(pred: Boxes, cam: Trajectory) -> LocalizationResult:

@@ -19,8 +19,14 @@ from eyesky import __version__
 from eyesky.backend.estimator import batch_estimate
 from eyesky.config import PipelineConfig, to_dict
 from eyesky.errors import EyeskyError
-from eyesky.io.outputs import RunResult, RunWriter, ground_map, read_measurements, read_summary
-from eyesky.records import FrameMeasurements, GeoPoint
+from eyesky.io.outputs import (
+    RunResult,
+    RunWriter,
+    ground_map,
+    read_frame_measurements,
+    read_summary,
+)
+from eyesky.records import GeoPoint
 
 logger = logging.getLogger(__name__)
 
@@ -37,7 +43,7 @@ def reoptimize(
     tic = time.perf_counter()
     source = read_summary(run / "summary.json")
     home = GeoPoint(*source.telemetry.home) if source.telemetry and source.telemetry.home else None
-    frames = [FrameMeasurements.from_json(d) for d in read_measurements(run / "measurements.jsonl")]
+    frames = read_frame_measurements(run / "measurements.jsonl")
     if not frames:
         raise EyeskyError(run / "measurements.jsonl", "holds no measurements")
     t_load = time.perf_counter() - tic

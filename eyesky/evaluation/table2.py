@@ -44,7 +44,7 @@ from eyesky.evaluation.localization import (
 )
 from eyesky.io.detections import read_ground_truth
 from eyesky.io.flight import load_flight
-from eyesky.io.outputs import attach_world, read_measurements, read_objects_3d, read_tum
+from eyesky.io.outputs import attach_world, read_frame_measurements, read_objects_3d, read_tum
 from eyesky.records import (
     Array,
     Boxes,
@@ -183,10 +183,8 @@ def flight_table(
     flat = dataclasses.replace(config.localizer, method="flat")
     run_flight(flight_dir, run_dir, dataclasses.replace(config, localizer=flat))
     fl = load_flight(flight_dir)
-    fps = fl.manifest.fps or 30.0  # type: ignore[attr-defined]
-    meas = [
-        FrameMeasurements.from_json(d) for d in read_measurements(run_dir / "measurements.jsonl")
-    ]
+    fps = fl.manifest.fps or 30.0
+    meas = read_frame_measurements(run_dir / "measurements.jsonl")
     if ground == "oracle":
         from eyesky.sim.oracle import add_oracle_observations
 

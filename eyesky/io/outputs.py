@@ -525,7 +525,19 @@ def read_json(path: str | Path) -> Any:
 
 
 def read_measurements(path: str | Path) -> Iterator[dict[str, Any]]:
-    """Yield the per-frame measurement records of ``measurements.jsonl``, each checked.
+    """Yield the per-frame measurement records of ``measurements.jsonl`` as JSON objects, each
+    checked (:func:`read_frame_measurements` gives them parsed)."""
+    for d, _ in _measurement_records(path):
+        yield d
+
+
+def read_frame_measurements(path: str | Path) -> list[FrameMeasurements]:
+    """The per-frame :class:`FrameMeasurements` of ``measurements.jsonl``, each parsed once."""
+    return [m for _, m in _measurement_records(path)]
+
+
+def _measurement_records(path: str | Path) -> Iterator[tuple[dict[str, Any], FrameMeasurements]]:
+    """The records of ``measurements.jsonl``, raw and parsed, each checked.
 
     A last line cut short by a killed run is skipped; a bad line elsewhere is an error naming
     the line and the key (:meth:`FrameMeasurements.from_json`).  Records must come in frame
@@ -573,7 +585,7 @@ def read_measurements(path: str | Path) -> Iterator[dict[str, Any]]:
             )
         last = (m.frame, m.time)
         seen.add(m.frame)
-        yield d
+        yield d, m
     if repeated:
         logger.warning(
             "%s: %d records repeat an earlier frame (first: frame %d); dropped, the first kept",
@@ -875,6 +887,7 @@ __all__ = [
     "ground_map",
     "read_ground",
     "read_json",
+    "read_frame_measurements",
     "read_measurements",
     "read_objects",
     "read_objects_3d",
