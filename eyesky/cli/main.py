@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from types import FrameType
 
 from eyesky import __version__
+from eyesky.cli._signals import Terminated
 from eyesky.errors import EyeskyError
 
 SUBCOMMANDS = (
@@ -47,10 +48,6 @@ def build_parser() -> argparse.ArgumentParser:
         module = importlib.import_module(f"eyesky.cli.{name}_cmd")
         module.add_parser(sub)
     return parser
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, handled like Ctrl-C: the frame in hand is finished, outputs flushed, exit 143."""
 
 
 def _terminate(signum: int, frame: FrameType | None) -> None:

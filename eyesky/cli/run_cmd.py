@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -22,14 +23,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from eyesky.cli._outputs import check_run_out
+    from eyesky.cli._signals import stop_between_frames
     from eyesky.cli.progress import frame_bar
     from eyesky.config import load_config
     from eyesky.pipeline import run_flight
 
     config = load_config(args.config)
     check_run_out(args.out, args.force)
-    with frame_bar("run", disable=args.quiet) as bar:
-        result = run_flight(args.flight, args.out, config, progress=bar, offline=args.offline)
+    with frame_bar("run", disable=args.quiet) as bar, stop_between_frames() as stop:
+
+        def progress(done: int, total: int, info: dict[str, Any]) -> None:
+            bar(done, total, info)
+            stop.check()  # Ctrl-C / SIGTERM: here, between frames, never mid-update
+
+        result = run_flight(args.flight, args.out, config, progress=progress, offline=args.offline)
     print(
         f"wrote {result.out_dir}: {result.frames_done}/{result.frames_total} frames, "
         f"{result.tracks} tracks, {result.fps:.1f} frames/s"

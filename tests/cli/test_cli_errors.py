@@ -161,3 +161,16 @@ def test_sigterm_keeps_what_was_written(tmp_path):
     assert summary["frames_written"] == summary["frames_done"]
     assert len(read_tum(out / "camera.tum")) == summary["frames_done"]
     assert read_objects(out / "objects.csv")
+
+
+def test_a_signal_waits_for_the_frame_boundary_and_a_second_one_does_not():
+    from eyesky.cli._signals import Deferred, Terminated
+
+    d = Deferred()
+    d.check()  # nothing came
+    d.handle(signal.SIGTERM, None)  # deferred: no exception here, mid-frame
+    with pytest.raises(Terminated):
+        d.check()
+    with pytest.raises(KeyboardInterrupt) as e:
+        d.handle(signal.SIGINT, None)  # a second signal: at once
+    assert not isinstance(e.value, Terminated)
