@@ -228,6 +228,12 @@ class Telemetry:
         return self.end - self.start
 
 
+def bottom_centre(ltwh: ArrayLike) -> Array:
+    """(N, 2) pixel of each (N, 4) ltwh box's bottom-centre (the footpoint, paper Sec. 3.4)."""
+    b = np.asarray(ltwh, dtype=float).reshape(-1, 4)
+    return np.stack([b[:, 0] + b[:, 2] / 2.0, b[:, 1] + b[:, 3]], axis=1)
+
+
 @dataclass(frozen=True)
 class Boxes:
     """A table of image boxes over frames: detections, ground truth or tracker output.
@@ -335,9 +341,7 @@ class Boxes:
     @property
     def bottom_centre(self) -> Array:
         """(N, 2) pixel of each box's bottom-centre (the footpoint, paper Sec. 3.4)."""
-        return np.stack(
-            [self.ltwh[:, 0] + self.ltwh[:, 2] / 2.0, self.ltwh[:, 1] + self.ltwh[:, 3]], axis=1
-        )
+        return bottom_centre(self.ltwh)
 
     def with_world(self, world: ArrayLike) -> Boxes:
         return replace(self, world=np.asarray(world, dtype=float).reshape(len(self), 3))

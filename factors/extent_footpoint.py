@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike
 from . import footpoint
 from ._geometry import Array
 
-__all__ = ["make_extent_footpoint_factor", "near_edge", "residual"]
+__all__ = ["beyond_near_edge", "make_extent_footpoint_factor", "near_edge", "residual"]
 
 _MIN_H = 0.01  # [m] horizontal camera-object distance below which û is undefined
 
@@ -53,6 +53,14 @@ def near_edge(world_p_obj: ArrayLike, world_p_cam: ArrayLike, radius: float) -> 
     h = (p - np.asarray(world_p_cam, dtype=float)) * np.array([1.0, 1.0, 0.0])
     n = float(np.linalg.norm(h))
     return p if n < _MIN_H or radius == 0.0 else p - radius * h / n
+
+
+def beyond_near_edge(world_p_edge: ArrayLike, world_p_cam: ArrayLike, radius: float) -> Array:
+    """The centre ground point ``radius`` [m] beyond a near edge (:func:`near_edge`'s inverse)."""
+    q = np.asarray(world_p_edge, dtype=float)
+    h = (q - np.asarray(world_p_cam, dtype=float)) * np.array([1.0, 1.0, 0.0])
+    n = float(np.linalg.norm(h))
+    return q if n < _MIN_H or radius == 0.0 else q + radius * h / n
 
 
 def residual(

@@ -39,6 +39,7 @@ from eyesky.backend.config import EstimatorConfig
 from eyesky.backend.keyframes import Keyframer, interpolate_pose
 from eyesky.backend.keys import B, C, G, P, Q, V, X
 from eyesky.errors import EyeskyError
+from eyesky.factors.extent_footpoint import beyond_near_edge
 from eyesky.records import (
     Array,
     Camera,
@@ -531,7 +532,7 @@ class _Builder:
         p0 = self._backproject(o.uv, X_init, Gr)
         if p0 is not None and radius > 0.0:
             # The ray meets the ground at the footprint's near edge: the centre lies beyond.
-            p0 = _beyond_near_edge(p0, np.asarray(X_init.translation(), float), radius)
+            p0 = beyond_near_edge(p0, np.asarray(X_init.translation(), float), radius)
         if linked and p0 is not None:
             # Gate: a tracker ID switch (or a detection on something else) must not be welded
             # to the track by the stiff motion model; it starts a new object segment instead.
@@ -602,14 +603,6 @@ class _Builder:
         if not 0.0 < s < 2000.0:
             return None
         return c + s * d
-
-
-def _beyond_near_edge(world_p_edge: Array, world_p_cam: Array, radius: float) -> Array:
-    """The centre ground point ``radius`` [m] beyond a footprint's near edge, seen from the
-    camera (the inverse of :func:`eyesky.factors.extent_footpoint.near_edge`)."""
-    h = (world_p_edge - world_p_cam) * np.array([1.0, 1.0, 0.0])
-    n = float(np.linalg.norm(h))
-    return world_p_edge if n < 0.01 else world_p_edge + radius * h / n
 
 
 def _object_states(

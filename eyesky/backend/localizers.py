@@ -32,6 +32,7 @@ from eyesky.records import (
     FrameEstimate,
     FrameMeasurements,
     ObjectState,
+    bottom_centre,
 )
 
 __all__ = [
@@ -76,9 +77,8 @@ class FlatLocalizer:
         en = m.gps_enu[:2] if m.gps_enu is not None else np.zeros(2)
         alt = m.baro_alt if m.baro_alt is not None else np.nan
         state = CameraState(R, np.array([en[0], en[1], alt]), valid)
-        ltwh = np.array([t.ltwh for t in m.tracks]).reshape(-1, 4)
         # The raw (distorted) bottom-centre pixel: ``Camera.rays`` undistorts.
-        uv = np.stack([ltwh[:, 0] + ltwh[:, 2] / 2.0, ltwh[:, 1] + ltwh[:, 3]], axis=1)
+        uv = bottom_centre([t.ltwh for t in m.tracks])
         world, rng = backproject_flat(self._camera, state, uv, self._config)
         objects = tuple(
             ObjectState(
