@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import re
-import shlex
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,9 @@ from eyesky.io.detections import read_detections, read_ground_truth
 from eyesky.io.outputs import read_summary
 from eyesky.records import Category
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+sys.path.insert(0, str(Path(__file__).parent))
+from readme import readme_commands  # noqa: E402
+
 # Measured with the shipped weights on this flight (campus seed 2, 30 frames, the detections
 # eyesky run keeps, scoring >= 0.3): AP@0.5 cars 0.72, pedestrians 0.81 (the simulator's
 # detection file: 0.97, 0.73); HOTA 0.63.  The bounds sit about 20 % below.
@@ -23,17 +24,7 @@ AP_CAR, AP_PEDESTRIAN, HOTA = 0.55, 0.65, 0.5
 
 
 def walkthrough() -> list[list[str]]:
-    text = README.read_text(encoding="utf-8")
-    block = re.search(r"<!-- detector walkthrough -->\s*```bash\n(.*?)```", text, re.S)
-    assert block, "README has no detector walkthrough block"
-    cmds = []
-    for line in block.group(1).splitlines():
-        line = line.split("#", 1)[0].strip()
-        if line:
-            argv = shlex.split(line)
-            assert argv[0] == ".venv/bin/eyesky", line
-            cmds.append(argv[1:])
-    return cmds
+    return readme_commands("detector walkthrough")
 
 
 def test_readme_detector_walkthrough(tmp_path, monkeypatch, capsys):

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import json
 import re
-import shlex
 import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -22,8 +22,10 @@ import pytest
 from eyesky.cli.main import main
 from eyesky.io.outputs import read_json
 
+sys.path.insert(0, str(Path(__file__).parent))
+from readme import readme_commands  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[2]
-README = ROOT / "README.md"
 FRAMES = 90  # the walkthrough's --frames
 TABLE2_METHODS = (
     "Det+Flat_Ground_Asmp",
@@ -35,17 +37,7 @@ TABLE2_METHODS = (
 
 
 def walkthrough() -> list[list[str]]:
-    text = README.read_text(encoding="utf-8")
-    block = re.search(r"<!-- walkthrough -->\s*```bash\n(.*?)```", text, re.S)
-    assert block, "README has no walkthrough block"
-    cmds = []
-    for line in block.group(1).splitlines():
-        line = line.split("#", 1)[0].strip()
-        if line:
-            argv = shlex.split(line)
-            assert argv[0] == ".venv/bin/eyesky", line
-            cmds.append(argv[1:])
-    return cmds
+    return readme_commands("walkthrough")
 
 
 # ---- reading the printed tables ----------------------------------------------------------------

@@ -7,9 +7,8 @@ from __future__ import annotations
 
 import json
 import math
-import re
-import shlex
 import shutil
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -23,23 +22,15 @@ from eyesky.io.flight import load_flight
 from eyesky.io.importers import read_srt
 from eyesky.io.tlog_writer import TlogWriter, pressure_at_altitude
 
+sys.path.insert(0, str(Path(__file__).parent))
+from readme import readme_commands  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[2]
 W, H, FPS, HFOV = 160, 96, 1.0, 84.0
 
 
 def commands() -> list[list[str]]:
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    block = re.search(r"<!-- your-own-flight -->\s*```bash\n(.*?)```", text, re.S)
-    assert block, "README has no your-own-flight block"
-    joined = block.group(1).replace("\\\n", " ")
-    out = []
-    for line in joined.splitlines():
-        line = line.split("#", 1)[0].strip()
-        if line:
-            argv = shlex.split(line)
-            assert argv[0] == ".venv/bin/eyesky", line
-            out.append(argv[1:])
-    return out
+    return readme_commands("your-own-flight")
 
 
 def write_video(path: Path, n: int) -> None:
