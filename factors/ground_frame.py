@@ -209,6 +209,10 @@ def _basis(n: Array) -> Array:
     return np.stack([b1, np.cross(n, b1)], axis=1)
 
 
+def _hat(w: Array) -> Array:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
 def seen_residual(
     world_T_cam: gtsam.Pose3,
     world_T_ground: gtsam.Pose3,
@@ -216,6 +220,7 @@ def seen_residual(
     height: float,
     compute_jacobians: bool = True,
     blind_horizontal: bool = False,
+    basis: Array | None = None,
 ) -> tuple[Array, tuple[Array, Array] | None]:
     """The plane as the camera sees it against the measured ``cam_n`` (unit, optical frame)
     and ``height`` [m]: ``r = [Bᵀ Rᵀ n ;  n · (c − o) − h]`` (3,) [rad, rad, m], ``B`` a fixed
@@ -235,10 +240,13 @@ def seen_residual(
     position without informing it.  On a plane tilted by θ, a height error δh reads as
     δh / θ of horizontal shift (0.05 m on 1° is 3 m), and with the GPS offset a free state the
     noisy tilts and the terrain's continuity dragged the camera 2-4 m (oracle basketball).
+
+    ``basis``: ``B`` (3, 2) for this ``cam_n`` if already known (a factor computes it once).
     """
-    m = np.asarray(cam_n, dtype=float)
-    m = m / np.linalg.norm(m)
-    B = _basis(m)
+    if basis is None:
+        m = np.asarray(cam_n, dtype=float)
+        basis = _basis(m / np.linalg.norm(m))
+    B = basis
     R = np.asarray(world_T_cam.rotation().matrix(), dtype=float)
     c = np.asarray(world_T_cam.translation(), dtype=float)
     Rg = np.asarray(world_T_ground.rotation().matrix(), dtype=float)
@@ -250,7 +258,7 @@ def seen_residual(
         return r, None
     ez = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # [e_z]×
     J_cam = np.zeros((3, 6))
-    J_cam[:2, :3] = B.T @ np.asarray(gtsam.SO3.Hat(n_c))
+    J_cam[:2, :3] = B.T @ _hat(n_c)
     J_cam[2, 3:] = (np.array([0.0, 0.0, n[2]]) if blind_horizontal else n) @ R
     J_g = np.zeros((3, 6))
     J_g[:2, :3] = -B.T @ R.T @ Rg @ ez
@@ -263,13 +271,20 @@ def _seen_error(
     cam_n: Array,
     height: float,
     blind_horizontal: bool,
+    basis: Array,
     this: gtsam.CustomFactor,
     values: gtsam.Values,
     H,
 ) -> Array:
     kx, kg = this.keys()
     r, J = seen_residual(
-        values.atPose3(kx), values.atPose3(kg), cam_n, height, H is not None, blind_horizontal
+        values.atPose3(kx),
+        values.atPose3(kg),
+        cam_n,
+        height,
+        H is not None,
+        blind_horizontal,
+        basis,
     )
     if H is not None and J is not None:
         H[0], H[1] = J
@@ -304,7 +319,13 @@ def make_plane_seen_factor(
     return gtsam.CustomFactor(
         noise,
         gtsam.KeyVector([pose_key, ground_key]),
-        partial(_seen_error, n / np.linalg.norm(n), float(height), bool(blind_horizontal)),
+        partial(
+            _seen_error,
+            n / np.linalg.norm(n),
+            float(height),
+            bool(blind_horizontal),
+            _basis(n / np.linalg.norm(n)),  # fixed by the measurement: once, not per call
+        ),
     )
 
 
