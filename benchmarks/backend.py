@@ -2,7 +2,7 @@
 
     .venv/bin/python -m benchmarks.backend [--scenes campus grass basketball] [--seeds 0 1]
                                            [--frames 300] [--work DIR]
-                                           [--ablation yaw|model] [--no-crb] [--no-offline]
+                                           [--ablation yaw|model|smoother] [--no-crb] [--no-offline]
 
 Per scene and seed: simulate; run the flat-ground pipeline on the TNT tracks (``Det+Trk+Flat``,
 which also records the measurements; not the paper's ``Det+Flat_Ground_Asmp``, which is on raw
@@ -27,6 +27,8 @@ rows at similar coverage), the ratio of the joint estimates to
 pooled over every scene and seed ends the report.  ``--ablation model``: the same for the
 object coupling and the GPS offset state (``old``: objects coupled to the camera and ground,
 GPS white; ``new``: the defaults), with the update times of both (the speed target).
+``--ablation smoother``: one-way objects as states in the iSAM2 window (``old``) against the
+per-track smoother outside it (``new``, :mod:`eyesky.backend.objects`).
 """
 
 from __future__ import annotations
@@ -154,6 +156,11 @@ ABLATIONS = {
     # This stop's estimator model against the one before it, in the same run.
     "model": {
         "old": {"object_coupling": "joint", "gps_bias": False},
+        "new": {},
+    },
+    # One-way objects as states in the iSAM2 window against the per-track smoother.
+    "smoother": {
+        "old": {"object_smoother": False},
         "new": {},
     },
 }

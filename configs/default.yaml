@@ -197,6 +197,7 @@ estimator:               # the joint estimator (localizer.method: joint)
   footpoint_robust_k: 2.0    # Huber threshold on footpoints (whitened)
   on_ground_sigma: 0.1       # how far an object's ground point may be off its ground plane [m]
   object_coupling: one-way   # one-way: objects localised given camera and ground, informing neither; joint: coupled (least squares then shrinks the scene)
+  object_smoother: true      # one-way online: each track smoothed outside the iSAM2 window (same answer, far faster); false: object states in the window
   terrain_sigma_tilt_deg: 5.0   # an unmeasured ground cell is level within this [deg] ...
   terrain_sigma_height: 2.0     # ... at the take-off datum within this [m]
   terrain_continuity: false     # each cell continues its neighbours' planes (hurt the plateau flights)

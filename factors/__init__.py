@@ -60,7 +60,7 @@ from .ground_frame import (
 from .motion import Q_DEFAULTS, make_motion_factor, process_covariance, q_for
 from .plane import make_plane_factor
 from .point_on_plane import make_linear_point_on_plane_factor, make_point_on_plane_factor
-from .standing_footpoint import hit_sensitivity, make_standing_footpoint_factor
+from .standing_footpoint import hit_sensitivity, make_standing_footpoint_factor, observed_points
 from .vo import make_vo_factor
 
 __all__ = [
@@ -81,6 +81,7 @@ __all__ = [
     "make_compass_prior",
     "make_extent_footpoint_factor",
     "make_standing_footpoint_factor",
+    "observed_points",
     "make_biased_gps_factor",
     "make_gps_bias_prior",
     "make_gps_bias_step",

@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike
 from . import extent_footpoint
 from ._geometry import Array
 
-__all__ = ["hit_sensitivity", "make_standing_footpoint_factor", "residual"]
+__all__ = ["hit_sensitivity", "make_standing_footpoint_factor", "observed_points", "residual"]
 
 _ZERO6 = np.zeros((3, 6))
 
@@ -150,3 +150,67 @@ def make_standing_footpoint_factor(
         gtsam.KeyVector([pose_key, point_key, ground_key]),
         partial(_error, uv_arr, K, float(radius)),
     )
+
+
+def observed_points(
+    world_R_cam: ArrayLike,
+    world_c: ArrayLike,
+    ground_n: ArrayLike,
+    ground_o: ArrayLike,
+    cam_rays: ArrayLike,
+    radius: ArrayLike,
+    fx: float,
+    fy: float,
+) -> tuple[Array, Array, Array]:
+    """The object points that make :func:`residual` zero, for ``M`` footpoints at once.
+
+    The residual's three rows (two pixels, the height above the plane) in three unknowns have
+    one root: with ``d = R r̂`` and ``ĥ`` the unit horizontal of ``d``, the near edge is on the
+    ray, ``q = c + s d``, and the centre ``p = q + radius · ĥ`` is on the plane, so
+    ``s = n·(o − c − radius ĥ) / (n·d)``.  Given the camera and the ground the footpoint is
+    therefore a measurement of the point itself, with information ``Jᵀ Σ⁻¹ J`` (``J`` the
+    residual's (3, 3) Jacobian at the root): what lets an object's track be smoothed outside
+    the camera's graph, as a linear-Gaussian chain.
+
+    Arguments are stacked: ``world_R_cam`` (M, 3, 3), ``world_c`` / ``ground_n`` / ``ground_o``
+    / ``cam_rays`` (M, 3) (``cam_rays`` in the optical frame, e.g. ``K⁻¹ [u, v, 1]``),
+    ``radius`` (M,).  Returns ``p`` (M, 3), ``J`` (M, 3, 3) and ``ok`` (M,): False where the
+    ray misses the plane (upward, grazing, or beyond 2 km), whose rows are NaN.
+    """
+    R = np.asarray(world_R_cam, dtype=float).reshape(-1, 3, 3)
+    c = np.asarray(world_c, dtype=float).reshape(-1, 3)
+    n = np.asarray(ground_n, dtype=float).reshape(-1, 3)
+    o = np.asarray(ground_o, dtype=float).reshape(-1, 3)
+    rays = np.asarray(cam_rays, dtype=float).reshape(-1, 3)
+    rad = np.broadcast_to(np.asarray(radius, dtype=float), (len(R),))
+    d = np.einsum("mij,mj->mi", R, rays / np.linalg.norm(rays, axis=1, keepdims=True))
+    flat = np.array([1.0, 1.0, 0.0])
+    dh = d * flat
+    dh_norm = np.linalg.norm(dh, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u_h = np.where(dh_norm[:, None] > 1e-9, dh / dh_norm[:, None], 0.0)
+        nd = np.einsum("mi,mi->m", n, d)
+        s = np.einsum("mi,mi->m", n, o - c - rad[:, None] * u_h) / nd
+        p = c + s[:, None] * d + rad[:, None] * u_h
+        ok = (nd < -1e-3) & (s > 0.0) & (s < 2000.0) & np.all(np.isfinite(p), axis=1)
+        # The residual's Jacobian in p at the root: the extent's chain rule (see
+        # extent_footpoint), the pinhole's, and the plane's normal for the height row.
+        h = (p - c) * flat
+        hn = np.linalg.norm(h, axis=1)
+        far = (hn >= extent_footpoint._MIN_H) & (rad > 0.0)
+        u = np.where(far[:, None], h / np.where(far, hn, 1.0)[:, None], 0.0)
+        J_u = (np.eye(3)[None] - u[:, :, None] * u[:, None, :]) * flat[None, None, :]
+        J_u = J_u / np.where(far, hn, 1.0)[:, None, None]
+        q_D_p = np.eye(3)[None] - np.where(far, rad, 0.0)[:, None, None] * J_u
+        cam_q = np.einsum("mji,mj->mi", R, c + s[:, None] * d - c)
+        z = cam_q[:, 2]
+        pi = np.zeros((len(R), 2, 3))
+        pi[:, 0, 0] = fx / z
+        pi[:, 0, 2] = -fx * cam_q[:, 0] / z**2
+        pi[:, 1, 1] = fy / z
+        pi[:, 1, 2] = -fy * cam_q[:, 1] / z**2
+        J2 = pi @ np.transpose(R, (0, 2, 1)) @ q_D_p
+    J = np.concatenate([J2, n[:, None, :]], axis=1)
+    p[~ok] = np.nan
+    J[~ok] = np.nan
+    return p, J, ok

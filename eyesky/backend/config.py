@@ -100,6 +100,10 @@ class EstimatorConfig:
     # residuals shrink with the scene's scale, so least squares raised the planes and sank
     # the camera by metres. "joint": the fully coupled model.
     object_coupling: Literal["one-way", "joint"] = "one-way"
+    # One-way objects online: smoothed outside the iSAM2 window, one linear chain per track
+    # (eyesky.backend.objects; the same posterior, the objects no longer 99 % of the window's
+    # variables). False: object states in the window, as before (the speed baseline).
+    object_smoother: bool = True
     # The terrain: an unmeasured cell's plane is level at the take-off datum within these;
     # with terrain_continuity each cell also continues its neighbours' planes (a Cauchy
     # kernel lets a terrace step).  Off: on the plateau flights it raised the level ground's

@@ -16,9 +16,14 @@ Every frame adds (see :mod:`eyesky.factors`):
 
 Online (:class:`Estimator`): gtsam's ``IncrementalFixedLagSmoother`` (iSAM2) over ``lag_s``
 seconds; a frame is final when it is about to leave the window and is returned then, with the
-marginal covariance of each object position.  If the solver throws, the window is re-initialised
-from the last good estimate and the run goes on (logged, counted in ``recoveries``).
-Offline (:func:`batch_estimate`): the same factors over the whole flight, Levenberg–Marquardt.
+marginal covariance of each object position.  If the solver throws, the window is
+re-initialised from the last good estimate and the run goes on (logged, counted in
+``recoveries``).  One-way objects (the default) are not variables of the window: they inform
+neither the camera nor the ground, so each track is smoothed given them, outside it
+(:mod:`eyesky.backend.objects`: the same posterior at a fraction of the cost;
+``object_smoother: false`` keeps them in the window).
+Offline (:func:`batch_estimate`): the same factors over the whole flight, Levenberg–Marquardt
+(one-way objects: then smoothed given that camera and ground, as online).
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from eyesky import factors
 from eyesky.backend.config import EstimatorConfig
 from eyesky.backend.keyframes import Keyframer, interpolate_pose
 from eyesky.backend.keys import B, C, E, G, P, Q, V, X
+from eyesky.backend.objects import ObjectSmoother, SmoothedObject
 from eyesky.errors import EyeskyError
 from eyesky.factors.extent_footpoint import beyond_near_edge
 from eyesky.records import (
@@ -122,9 +128,16 @@ def ground_plane_of(region: int, world_T_ground: gtsam.Pose3, cov6: Array | None
 class _Builder:
     """Turns :class:`FrameMeasurements` into factors and initial values (online and batch)."""
 
-    def __init__(self, camera: Camera, config: EstimatorConfig) -> None:
+    def __init__(
+        self, camera: Camera, config: EstimatorConfig, smooth_objects: bool = False
+    ) -> None:
         self.camera = camera
         self.cfg = config
+        # One-way objects smoothed outside the graph (eyesky.backend.objects), or (the
+        # Cramér–Rao bound's graph, ``object_smoother: false``) as states in it.
+        self.objects: ObjectSmoother | None = None
+        if smooth_objects and config.object_coupling == "one-way" and config.object_smoother:
+            self.objects = ObjectSmoother(camera, config)
         self.K = factors.calibration(camera.fx, camera.fy, camera.cx, camera.cy)
         self.next_state = 0
         self.tracks: dict[int, _TrackState] = {}
@@ -376,8 +389,15 @@ class _Builder:
                     )
 
         # --- objects -----------------------------------------------------------------------
-        for o in m.tracks:
-            self._add_object(o, k, t, X_init, est, new, graph, stamps, alive)
+        if self.objects is not None:
+
+            def plane_of(r: int) -> gtsam.Pose3:
+                return new.atPose3(G(r)) if new.exists(G(r)) else est.atPose3(G(r))
+
+            self.objects.add(list(m.tracks), k, t, X_init, plane_of)
+        else:
+            for o in m.tracks:
+                self._add_object(o, k, t, X_init, est, new, graph, stamps, alive)
         return graph, new, stamps
 
     def _add_biased_gps(
@@ -763,6 +783,45 @@ def _object_states(
     return tuple(out)
 
 
+def _smoothed_states(
+    m: FrameMeasurements,
+    smoothed: dict[int, SmoothedObject],
+    pose: gtsam.Pose3 | None,
+    camera: Camera,
+    plane_of: Callable[[int], gtsam.Pose3 | None],
+    cam_cov: Array | None,
+    ground_cov_of: Callable[[int], Array | None] | None,
+) -> tuple[ObjectState, ...]:
+    """The frame's boxes as object states.  One-way, each smoothed covariance (given the
+    camera and the ground) adds theirs: ``Σ + J_c Σ_c J_cᵀ + J_g Σ_g J_gᵀ``, the Jacobians
+    those of the box's ray meeting its ground plane
+    (:func:`eyesky.factors.standing_footpoint.hit_sensitivity`).  ``ground_cov_of`` None:
+    covariances are off (none is given)."""
+    cam = camera
+    c = None if pose is None else np.asarray(pose.translation(), float)
+    out = []
+    for o in m.tracks:
+        s = smoothed.get(o.id)
+        if s is None:
+            p, v, cov = np.full(3, np.nan), np.full(3, np.nan), None
+        else:
+            p, v, cov = s.world_p, s.velocity, None
+            Gr = plane_of(o.region)
+            if ground_cov_of is not None and pose is not None and Gr is not None:
+                cov = s.covariance.copy()
+                ray = np.array([(o.uv[0] - cam.cx) / cam.fx, (o.uv[1] - cam.cy) / cam.fy, 1.0])
+                hit = factors.hit_sensitivity(pose, Gr, ray)
+                g_cov = ground_cov_of(G(o.region))
+                if cam_cov is None or g_cov is None:
+                    cov = None  # without the camera's or the ground's share it would lie
+                elif hit is not None:
+                    _, Jc, Jg = hit
+                    cov += Jc @ cam_cov @ Jc.T + Jg @ g_cov @ Jg.T
+        rng = float(np.linalg.norm(p - c)) if c is not None and np.all(np.isfinite(p)) else math.nan
+        out.append(ObjectState(o.id, o.category, p, cov, v, rng, o.ltwh, o.score))
+    return tuple(out)
+
+
 def _given(
     m: FrameMeasurements,
     builder: _Builder,
@@ -900,7 +959,7 @@ class Estimator:
         self.cfg = config or EstimatorConfig()
         self.camera = camera
         self.keep_history = keep_history
-        self._builder = _Builder(camera, self.cfg)
+        self._builder = _Builder(camera, self.cfg, smooth_objects=True)
         self._smoother = self._new_smoother()
         self._est = gtsam.Values()
         self._pending: list[tuple[FrameMeasurements, bool]] = []  # (frame, is a keyframe)
@@ -1021,7 +1080,7 @@ class Estimator:
                 sigma = math.radians(self.cfg.sigma_yaw_white_deg)
             carry[C()] = (self._est.atPose3(C()), max(sigma, math.radians(0.1)))
         self._vo_rejected_before += self._builder.stats_vo_rejected
-        builder = _Builder(self.camera, self.cfg)
+        builder = _Builder(self.camera, self.cfg, smooth_objects=True)
         builder.next_state = self._builder.next_state
         builder.carry = carry
         last = self._builder.last_gps
@@ -1042,7 +1101,7 @@ class Estimator:
                 m.frame,
                 _brief(e),
             )
-            self._builder = _Builder(self.camera, self.cfg)
+            self._builder = _Builder(self.camera, self.cfg, smooth_objects=True)
             self._builder.next_state = builder.next_state
             self._smoother = self._new_smoother()
             self._est = gtsam.Values()
@@ -1066,6 +1125,9 @@ class Estimator:
 
     def _key_estimate(self, m: FrameMeasurements) -> FrameEstimate:
         pose = self._est.atPose3(X(m.frame)) if self._est.exists(X(m.frame)) else None
+        objects = self._builder.objects
+        if objects is not None:
+            return self._one_way_estimate(m, pose, objects)
         key_of = {
             o.id: P(self._builder.state_of[(m.frame, o.id)])
             for o in m.tracks
@@ -1105,29 +1167,79 @@ class Estimator:
         if due:  # forget the objects that have left
             self._cov_cache = {i: self._cov_cache[i] for i in key_of if i in self._cov_cache}
             live = {G(o.region) for o in m.tracks}
-            self._given_cov = {
-                k: c for k, c in self._given_cov.items() if k in live or k == X(m.frame)
-            }
+            self._given_cov = {k: c for k, c in self._given_cov.items() if k in live}
         cov_of = cov.get
         if one_way and pose is not None:
             cov_of = _given(
                 m, self._builder, cov.get, pose, self._cam_cov, self._given_cov.get, self._est
             )
-        ground = tuple(
-            ground_plane_of(r, self._est.atPose3(G(r)), self._ground_cov if r == 0 else None)
-            for r in sorted(self._builder.regions)
-            if self._est.exists(G(r))
-        )
         fe = FrameEstimate(
             m.frame,
             m.time,
             None if pose is None else _pose_matrix(pose),
             _object_states(m, self._builder, self._est, pose, cov_of),
-            ground,
+            self._ground(),
             self.yaw_bias,
         )
         for o in m.tracks:
             self._builder.state_of.pop((m.frame, o.id), None)
+        return fe
+
+    def _ground(self) -> tuple[GroundPlane, ...]:
+        return tuple(
+            ground_plane_of(r, self._est.atPose3(G(r)), self._ground_cov if r == 0 else None)
+            for r in sorted(self._builder.regions)
+            if self._est.exists(G(r))
+        )
+
+    def _one_way_estimate(
+        self, m: FrameMeasurements, pose: gtsam.Pose3 | None, objects: ObjectSmoother
+    ) -> FrameEstimate:
+        """A keyframe leaving the window, its objects smoothed given the camera and the ground
+        (:mod:`eyesky.backend.objects`); each object's covariance adds the camera's and its
+        ground frame's marginals through the ray–plane Jacobians (:func:`_given`)."""
+        est = self._est
+
+        def pose_of(k: int) -> gtsam.Pose3 | None:
+            return est.atPose3(X(k)) if est.exists(X(k)) else None
+
+        def plane_of(r: int) -> gtsam.Pose3 | None:
+            return est.atPose3(G(r)) if est.exists(G(r)) else None
+
+        smoothed = objects.finalise(m.frame, pose_of, plane_of)
+        # The camera's and the ground's marginals every ``covariance_every_s`` (one joint
+        # marginal, cheap without the objects); keyframes between reuse the latest.
+        regions = {G(o.region) for o in m.tracks if est.exists(G(o.region))}
+        due = m.time - self._cov_time >= self.cfg.covariance_every_s - 1e-6 or bool(
+            regions - set(self._given_cov)  # a region new since: its objects need its marginal
+        )
+        if due and self.cfg.covariances:
+            wanted = [G(r) for r in sorted({o.region for o in m.tracks} | {0}) if est.exists(G(r))]
+            if pose is not None:
+                wanted.append(X(m.frame))
+            cov = self._covariances(wanted)
+            self._cov_time = m.time
+            self._ground_cov = cov.get(G(0), self._ground_cov)
+            self._cam_cov = cov.get(X(m.frame), self._cam_cov)
+            live = {G(o.region) for o in m.tracks}
+            self._given_cov = {k: c for k, c in self._given_cov.items() if k in live}
+            self._given_cov.update({k: c for k, c in cov.items() if k != X(m.frame)})
+        fe = FrameEstimate(
+            m.frame,
+            m.time,
+            None if pose is None else _pose_matrix(pose),
+            _smoothed_states(
+                m,
+                smoothed,
+                pose,
+                self.camera,
+                plane_of,
+                self._cam_cov,
+                self._given_cov.get if self.cfg.covariances else None,
+            ),
+            self._ground(),
+            self.yaw_bias,
+        )
         return fe
 
     def _emit(self, due) -> list[FrameEstimate]:
@@ -1201,10 +1313,14 @@ def keyframes_of(
 
 
 def build_batch_graph(
-    camera: Camera, frames: list[FrameMeasurements], config: EstimatorConfig
+    camera: Camera,
+    frames: list[FrameMeasurements],
+    config: EstimatorConfig,
+    smooth_objects: bool = False,
 ) -> tuple[_Builder, gtsam.NonlinearFactorGraph, gtsam.Values]:
-    """Every keyframe's factors in one graph (what :func:`batch_estimate` optimises)."""
-    builder = _Builder(camera, config)
+    """Every keyframe's factors in one graph (what :func:`batch_estimate` optimises); with
+    ``smooth_objects``, one-way objects go to the builder's smoother instead of the graph."""
+    builder = _Builder(camera, config, smooth_objects)
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
     for m in keyframes_of(frames, config):
@@ -1231,6 +1347,8 @@ def batch_estimate(
     """Offline: the same factors over the whole flight at once, Levenberg–Marquardt."""
     cfg = config or EstimatorConfig()
     frames = list(frames)
+    if cfg.object_coupling == "one-way" and cfg.object_smoother:
+        return _batch_smoothed(camera, frames, cfg, max_iterations)
     builder, graph, values = build_batch_graph(camera, frames, cfg)
     one_way = cfg.object_coupling == "one-way"
     if one_way:
@@ -1307,6 +1425,86 @@ def batch_estimate(
         out.extend(emitter.key(fe))
     if missing:
         logger.warning("batch: %d object marginals could not be computed (no sigma there)", missing)
+    return out + emitter.flush()
+
+
+def _batch_smoothed(
+    camera: Camera, frames: list[FrameMeasurements], cfg: EstimatorConfig, max_iterations: int
+) -> list[FrameEstimate]:
+    """:func:`batch_estimate` with one-way objects smoothed outside the graph: the camera and
+    the ground over the whole flight (Levenberg–Marquardt), then every track given them
+    (:class:`~eyesky.backend.objects.ObjectSmoother`, each state over ``lag_s`` of its
+    future, as online: what changes offline is the camera and the ground under it)."""
+    builder, graph, values = build_batch_graph(camera, frames, cfg, smooth_objects=True)
+    objects = builder.objects
+    assert objects is not None
+    est = _solve_batch(graph, values, max_iterations)
+    marginals = None
+    if cfg.covariances:
+        try:
+            marginals = gtsam.Marginals(graph, est)
+        except RuntimeError as e:
+            logger.warning("batch: no covariances (%s)", _brief(e))
+    missing = 0
+
+    def marginal(key: int) -> Array | None:
+        nonlocal missing
+        if marginals is None or not est.exists(key):
+            return None
+        try:
+            return np.asarray(marginals.marginalCovariance(key), float)
+        except (RuntimeError, IndexError):
+            missing += 1
+            return None
+
+    def pose_of(k: int) -> gtsam.Pose3 | None:
+        return est.atPose3(X(k)) if est.exists(X(k)) else None
+
+    def plane_of(r: int) -> gtsam.Pose3 | None:
+        return est.atPose3(G(r)) if est.exists(G(r)) else None
+
+    ground_covs: dict[int, Array | None] = {}
+
+    def ground_cov_of(key: int) -> Array | None:
+        if key not in ground_covs:
+            ground_covs[key] = marginal(key)
+        return ground_covs[key]
+
+    ground = tuple(
+        ground_plane_of(r, est.atPose3(G(r)), None)
+        for r in sorted(builder.regions)
+        if est.exists(G(r))
+    )
+    yaw_bias = factors.yaw_bias_of(est.atPose3(C())) if est.exists(C()) else None
+    key_frames = {m.frame for m in keyframes_of(frames, cfg)}
+    emitter = _Emitter()
+    out = []
+    for m in frames:
+        if m.frame not in key_frames:
+            emitter.between.append(m)
+            continue
+        pose = pose_of(m.frame)
+        smoothed = objects.finalise(m.frame, pose_of, plane_of, horizon_s=cfg.lag_s)
+        states = _smoothed_states(
+            m,
+            smoothed,
+            pose,
+            camera,
+            plane_of,
+            marginal(X(m.frame)) if m.tracks else None,
+            ground_cov_of if cfg.covariances else None,
+        )
+        fe = FrameEstimate(
+            m.frame,
+            m.time,
+            None if pose is None else _pose_matrix(pose),
+            states,
+            ground,
+            yaw_bias,
+        )
+        out.extend(emitter.key(fe))
+    if missing:
+        logger.warning("batch: %d marginals could not be computed (no sigma there)", missing)
     return out + emitter.flush()
 
 

@@ -382,10 +382,13 @@ class ObjectSmoother:
         frame: int,
         pose_of: Callable[[int], gtsam.Pose3 | None],
         plane_of: Callable[[int], gtsam.Pose3 | None],
+        horizon_s: float | None = None,
     ) -> dict[int, SmoothedObject]:
         """The smoothed states (by track id) of keyframe ``frame``, over every observation in
         the window, read through the camera (``pose_of(frame)``) and ground (``plane_of(region)``)
-        as estimated now; their older observations are then folded into each segment's prior."""
+        as estimated now; their older observations are then folded into each segment's prior.
+        ``horizon_s``: only the observations this far after the keyframe (batch, where every
+        observation of the flight is in; online the window bounds them)."""
         sids = [s for s in self.by_frame.pop(frame, []) if s in self.segments]
         if not sids:
             return {}
@@ -393,8 +396,11 @@ class ObjectSmoother:
         for seg in segs:  # the observation of this keyframe leads each segment's window
             while seg.obs and seg.obs[0].frame < frame:
                 seg.obs.popleft()  # (only after a keyframe whose finalisation was skipped)
-        N = max(len(seg.obs) for seg in segs)
-        flat = [(b, j, ob) for b, seg in enumerate(segs) for j, ob in enumerate(seg.obs)]
+        t0 = segs[0].obs[0].time
+        end = math.inf if horizon_s is None else t0 + horizon_s + 1e-9
+        window = [[ob for ob in seg.obs if ob.time <= end] for seg in segs]
+        N = max(len(w) for w in window)
+        flat = [(b, j, ob) for b, w in enumerate(window) for j, ob in enumerate(w)]
         # Each keyframe's camera and each region's ground once (as estimated now).
         frames = sorted({ob.frame for _, _, ob in flat})
         regions = sorted({ob.region for _, _, ob in flat})
@@ -426,7 +432,7 @@ class ObjectSmoother:
             if ok[i]:
                 z[b, j], R[b, j], seen[b, j] = p[i], cov[i], True
             if j > 0:
-                dt[b, j] = ob.time - segs[b].obs[j - 1].time
+                dt[b, j] = ob.time - window[b][j - 1].time
         x0 = np.empty((B, 6))
         P0 = np.empty((B, 6, 6))
         for b, seg in enumerate(segs):
@@ -435,7 +441,7 @@ class ObjectSmoother:
                 seg, seg.prior, first.time, z[b, 0] if seen[b, 0] else None
             )
         q = np.array([seg.q for seg in segs])
-        length = np.array([len(seg.obs) for seg in segs])
+        length = np.array([len(w) for w in window])
         xs, P_first, w = smooth(x0, P0, dt, z, R, seen, q, length, self.cfg.footpoint_robust_k)
         # Each segment's filtered state at this keyframe (its footpoint weighted as in the
         # smoothed solution): the prior its later observations are smoothed from.

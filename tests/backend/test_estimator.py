@@ -182,13 +182,14 @@ def test_batch_never_raises_on_a_marginal_or_an_indeterminate_solve(rng, monkeyp
     monkeypatch.setattr(estimator.gtsam, "Marginals", Marginals)
     monkeypatch.setattr(estimator.gtsam, "LevenbergMarquardtOptimizer", lm)
     out = batch_estimate(CAMERA, meas, WEAK)
-    # Two solves (camera and ground, then the one-way objects), the first of them retried.
-    assert [f.frame for f in out] == list(range(1, 31)) and calls["lm"] == 3
+    # One solve (the camera and the ground; the one-way objects are smoothed given them),
+    # retried.
+    assert [f.frame for f in out] == list(range(1, 31)) and calls["lm"] == 2
     obj, _ = _errors(out, truth)
     assert obj.max() < 0.05  # the damped QR retry still solves it
     covs = [o.covariance for f in out for o in f.objects]
     assert any(c is None for c in covs) and any(c is not None for c in covs)
-    assert "object marginals could not be computed" in caplog.text
+    assert "marginals could not be computed" in caplog.text
 
     def always(graph, values, params):
         raise RuntimeError("Indeterminant linear system detected (injected)")

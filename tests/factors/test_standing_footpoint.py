@@ -106,3 +106,49 @@ def test_hit_sensitivity_is_the_ray_plane_intersection_and_its_jacobians(rng):
         np.testing.assert_allclose(Jg, num[1], atol=1e-5 * max(1.0, np.abs(num[1]).max()))
     up = gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, 5.0]))  # looking up: no hit
     assert standing_footpoint.hit_sensitivity(up, gtsam.Pose3(), np.array([0, 0, 1.0])) is None
+
+
+def test_observed_points_are_the_residuals_root_with_its_jacobian(rng):
+    """The batched inverse: at each returned point the residual is zero and ``J`` is the
+    residual's object Jacobian; with a radius the point lies beyond the ray's hit."""
+    Ts, Ws, uvs, rads = [], [], [], []
+    for _ in range(40):
+        T = gtsam.Pose3(
+            gtsam.Rot3(np.diag([1.0, -1.0, -1.0])).compose(
+                gtsam.Rot3.RzRyRx(*rng.uniform(-0.5, 0.5, 3))
+            ),
+            np.r_[rng.uniform(-20, 20, 2), rng.uniform(5, 60)],
+        )
+        W = gtsam.Pose3(gtsam.Rot3.RzRyRx(*rng.uniform(-0.15, 0.15, 3)), rng.uniform(-5, 5, 3))
+        Ts.append(T), Ws.append(W)
+        uvs.append(rng.uniform([0, 0], [1280, 720]))
+        rads.append(rng.choice([0.0, 0.3, 2.0]))
+    uv = np.array(uvs)
+    rays = np.c_[(uv[:, 0] - K.px()) / K.fx(), (uv[:, 1] - K.py()) / K.fy(), np.ones(len(uv))]
+    p, J, ok = standing_footpoint.observed_points(
+        np.array([T.rotation().matrix() for T in Ts]),
+        np.array([T.translation() for T in Ts]),
+        np.array([W.rotation().matrix()[:, 2] for W in Ws]),
+        np.array([W.translation() for W in Ws]),
+        rays,
+        np.array(rads),
+        K.fx(),
+        K.fy(),
+    )
+    assert ok.sum() >= 30  # most rays of a downward camera meet a near-level plane
+    for i in np.flatnonzero(ok):
+        r, Jr = standing_footpoint.residual(Ts[i], p[i], Ws[i], uv[i], K, rads[i])
+        np.testing.assert_allclose(r, 0.0, atol=1e-6)
+        np.testing.assert_allclose(J[i], Jr, rtol=1e-6, atol=1e-9)
+    assert np.all(np.isnan(p[~ok]))
+    up = standing_footpoint.observed_points(
+        np.eye(3)[None],
+        np.zeros((1, 3)),
+        [[0.0, 0.0, 1.0]],
+        [[0.0, 0.0, -10.0]],
+        [[0.0, 0.0, 1.0]],
+        [0.0],
+        K.fx(),
+        K.fy(),
+    )
+    assert not up[2][0]  # a camera looking at the horizon: the ray never meets the ground
