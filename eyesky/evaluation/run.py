@@ -15,18 +15,61 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from eyesky.errors import EyeskyError
 from eyesky.evaluation.localization import LocalizationResult, evaluate_localization
 from eyesky.evaluation.mot import MotMetrics, drop_ignored, mot_metrics
 from eyesky.evaluation.trajectory import TrajectoryError, trajectory_error
 from eyesky.io.detections import read_ground_truth, read_tracks
 from eyesky.io.flight import MANIFEST, load_manifest
-from eyesky.io.outputs import attach_world, read_objects_3d, read_summary, read_tum
+from eyesky.io.outputs import attach_world, read_objects, read_objects_3d, read_summary, read_tum
 from eyesky.io.video import open_frames
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["RunReport", "check_run_flight", "evaluate_run"]
+__all__ = ["EllipseCoverage", "RunReport", "check_run_flight", "evaluate_run"]
+
+# chi-square quantile, 2 degrees of freedom, 95 %: the horizontal 95 % ellipse.
+_CHI2_2_95 = 5.991464547107979
+
+
+@dataclass(frozen=True)
+class EllipseCoverage:
+    """How often the truth lies inside the run's own 95 % horizontal ellipses
+    (``objects.csv``'s east/north sigmas, no cross terms): ``coverage`` of the ``n`` matched
+    estimates with sigmas (honest uncertainty: about 0.95; the issue's band 0.90-0.98), and
+    ``without_sigma`` matched estimates that had none."""
+
+    coverage: float
+    n: int
+    without_sigma: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"coverage": self.coverage, "n": self.n, "without_sigma": self.without_sigma}
+
+
+def ellipse_coverage(
+    objects_csv: Path, localization: LocalizationResult, gt_world: np.ndarray, pred_ids: np.ndarray
+) -> EllipseCoverage:
+    """The share of matched object-frames whose true (east, north) is inside the estimate's
+    95 % ellipse: ``(Δe/σe)² + (Δn/σn)² ≤ χ²₂(0.95)``."""
+    rows = {(o.frame, o.id): o for o in read_objects(objects_csv)}
+    inside = n = without = 0
+    for f, g, p in zip(
+        localization.frame, localization.gt_index, localization.pred_index, strict=True
+    ):
+        o = rows.get((int(f), int(pred_ids[p])))
+        if o is None or not np.all(np.isfinite(o.world_p_obj)):
+            continue
+        s = o.sigma[:2]
+        if not np.all(np.isfinite(s)) or np.any(s <= 0.0):
+            without += 1
+            continue
+        d = (o.world_p_obj[:2] - gt_world[g, :2]) / s
+        n += 1
+        inside += float(d @ d) <= _CHI2_2_95
+    return EllipseCoverage(inside / n if n else float("nan"), n, without)
 
 
 @dataclass(frozen=True)
@@ -43,11 +86,21 @@ class RunReport:
     trajectory: dict[str, TrajectoryError] = field(default_factory=dict)
     gt_ignored: int = 0
     pred_ignored: int = 0
+    ellipses: EllipseCoverage | None = None
 
     def to_markdown(self, title: str = "eyesky run") -> str:
         lines = []
         if self.localization is not None:
             lines += [self.localization.to_markdown(f"{title}: 3D localisation error [m]"), ""]
+        if self.ellipses is not None and self.ellipses.n:
+            e = self.ellipses
+            lines += [
+                f"95 % horizontal ellipses (objects.csv sigmas) hold the truth for "
+                f"{100.0 * e.coverage:.1f} % of {e.n} matched estimates"
+                + (f" ({e.without_sigma} had no sigma)" if e.without_sigma else "")
+                + ".",
+                "",
+            ]
         lines.append(self.mot.to_markdown(f"{title}: MOT metrics"))
         if self.gt_ignored:
             lines.append(
@@ -74,6 +127,7 @@ class RunReport:
             "localization": None if self.localization is None else self.localization.as_dict(),
             "trajectory": {k: e.as_dict() for k, e in self.trajectory.items()},
             "ignored": {"gt_rows": self.gt_ignored, "pred_boxes": self.pred_ignored},
+            "ellipses": None if self.ellipses is None else self.ellipses.as_dict(),
         }
 
 
@@ -180,4 +234,7 @@ def evaluate_run(
     localization = evaluate_localization(
         gt_boxes, kept.pred, gt_cam, est_cam if len(est_cam) else None, fps
     )
-    return RunReport(mot, localization, trajectory, kept.gt_dropped, kept.pred_dropped)
+    ellipses = None
+    if (out / "objects.csv").is_file():
+        ellipses = ellipse_coverage(out / "objects.csv", localization, gt_boxes.world, kept.pred.id)
+    return RunReport(mot, localization, trajectory, kept.gt_dropped, kept.pred_dropped, ellipses)

@@ -146,3 +146,31 @@ def test_eval_json_is_the_only_stdout_even_when_trackeval_first_imports(run, cap
         del sys.modules[name]
     d = _json(capsys, ["eval", str(run / "run"), "--json"])
     assert "mot" in d
+
+
+def test_eval_reports_how_often_the_ellipses_hold_the_truth(run, capsys, tmp_path):
+    """The 95 % ellipse coverage from objects.csv's sigmas: between 0 and 1 on the run, all
+    of it with sigmas a thousand times too large, none with a thousand times too small."""
+    d = _json(capsys, ["eval", str(run / "run"), "--json"])
+    e = d["ellipses"]
+    assert e["n"] > 100 and 0.0 < e["coverage"] <= 1.0
+    lines = (run / "run" / "objects.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    cols = [header.index(c) for c in ("sigma_east", "sigma_north")]
+    for scale, expected in ((1e3, 1.0), (1e-3, 0.0)):
+        copy = tmp_path / f"run{scale:g}"
+        shutil.copytree(run / "run", copy)
+        rows = [lines[0]]
+        for line in lines[1:]:
+            f = line.split(",")
+            for c in cols:
+                if f[c]:
+                    f[c] = f"{float(f[c]) * scale:.9f}"
+            rows.append(",".join(f))
+        (copy / "objects.csv").write_text("\n".join(rows) + "\n")
+        got = _json(capsys, ["eval", str(copy), "--flight", str(run / "flight"), "--json"])
+        assert got["ellipses"]["n"] == e["n"]
+        assert got["ellipses"]["coverage"] == pytest.approx(expected, abs=0.02)
+    capsys.readouterr()
+    assert main(["eval", str(run / "run")]) == 0
+    assert "95 % horizontal ellipses" in capsys.readouterr().out
