@@ -11,7 +11,10 @@ default with one change undone — ``no_yaw_bias``, ``no_gps_velocity``, ``no_ex
 paper's point footpoint), ``box_0.03`` (the former footpoint noise), ``no_gps_bias``
 (GPS as white noise), ``joint_coupling`` (objects informing the camera and the ground),
 ``terrain_continuity`` (neighbouring cells continue each other) — and ``old`` (the first four
-undone).
+undone); ``offline`` runs the default configuration with ``--offline`` (the whole flight at
+once).  Each row also has ``cover95``, the share of matched estimates whose true position lies
+inside their own 95 % horizontal ellipse (honest: about 0.95), and a table per flight ends the
+report (each variant's camera-relative error against flat's, so a scene it hurts shows).
 """
 
 from __future__ import annotations
@@ -50,7 +53,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # The terrain's continuity between neighbouring cells on (off by default).
     "terrain_continuity": {"estimator": {"terrain_continuity": True}},
 }
-FIGURES = ("rel", "abs", "abs_level", "abs_raised", "camera")
+FIGURES = ("rel", "abs", "abs_level", "abs_raised", "camera", "cover95")
+# Variants that are another way of running, not another configuration.
+OFFLINE = {"offline": {}}  # the default configuration, the whole flight at once (--offline)
 
 
 def _config(over: dict[str, Any]) -> PipelineConfig:
@@ -69,6 +74,8 @@ def _row(run: Path, flight: Path) -> dict[str, float]:
         "abs_level": loc.absolute_ground.level.mean,
         "abs_raised": loc.absolute_ground.raised.mean,
         "camera": r.trajectory["none"].rmse if r.trajectory else float("nan"),
+        # The share of matched estimates inside their own 95 % horizontal ellipse.
+        "cover95": r.ellipses.coverage if r.ellipses is not None else float("nan"),
     }
 
 
@@ -78,13 +85,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--size", nargs=2, type=int, default=[480, 270], help="image width height")
-    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=[*VARIANTS, *OFFLINE])
     ap.add_argument("--work", type=Path, default=Path("ablation_work"))
     args = ap.parse_args(argv)
     rows: dict[str, list[dict[str, float]]] = {v: [] for v in args.variants}
+    flights: list[str] = []
     for scene in args.scenes:
         for seed in args.seeds:
             flight = args.work / f"{scene}{seed}"
+            flights.append(f"{scene} {seed}")
             if not (flight / "flight.yaml").is_file():
                 w, h = args.size
                 simulate_flight(
@@ -93,7 +102,8 @@ def main(argv: list[str] | None = None) -> None:
             for name in args.variants:
                 tic = time.perf_counter()
                 out = args.work / f"{scene}{seed}_{name}"
-                run_flight(flight, out, _config(VARIANTS[name]))
+                over = OFFLINE[name] if name in OFFLINE else VARIANTS[name]
+                run_flight(flight, out, _config(over), offline=name in OFFLINE)
                 row = _row(out, flight)
                 rows[name].append(row)
                 cells = " ".join(f"{k} {v:.2f}" for k, v in row.items())
@@ -110,6 +120,15 @@ def main(argv: list[str] | None = None) -> None:
         means = {k: float(np.nanmean([r[k] for r in rs])) for k in FIGURES}
         ratio = means["rel"] / flat if np.isfinite(flat) and flat > 0 else float("nan")
         print(f"| {name} | " + " | ".join(f"{means[k]:.2f}" for k in FIGURES) + f" | {ratio:.2f} |")
+    if "flat" in rows and len(rows) > 1:  # per flight: where a variant is worse than flat
+        print("\nCamera-relative error per flight [m] (variant / flat):\n")
+        names = [v for v in rows if v != "flat"]
+        print("| flight | flat | " + " | ".join(names) + " |")
+        print("|---|---|" + "---|" * len(names))
+        for i, f in enumerate(flights):
+            base = rows["flat"][i]["rel"]
+            cells = [f"{rows[v][i]['rel']:.2f} ({rows[v][i]['rel'] / base:.2f})" for v in names]
+            print(f"| {f} | {base:.2f} | " + " | ".join(cells) + " |")
     (args.work / "ablation.json").write_text(json.dumps(rows, indent=1), encoding="utf-8")
 
 
