@@ -6,6 +6,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+#: eyesky.io.detections.FORMATS, spelled out: the parser is built without importing numpy.
+DETECTION_FORMATS = ("mot", "visdrone", "yolo", "coco", "supervision")
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -24,10 +27,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--out", metavar="FLIGHT", required=True, help="flight folder to write (created)"
     )
     p.add_argument(
-        "--detections", metavar="FILE", help="a detection file to copy in (default: an empty one)"
+        "--detections",
+        metavar="PATH",
+        help="a detection file, or a folder of YOLO labels, to check and copy in (default: an "
+        "empty one)",
     )
     p.add_argument(
-        "--detections-format", default="mot", choices=("mot", "visdrone"), help="its format"
+        "--detections-format",
+        default="mot",
+        choices=DETECTION_FORMATS,
+        help="its format: MOTChallenge, VisDrone-MOT, YOLO txt folder (ultralytics save_txt), "
+        "COCO json, supervision CSVSink/JSONSink (default: mot)",
+    )
+    p.add_argument(
+        "--detections-classes",
+        metavar="TABLE",
+        help="yolo/coco/supervision class ids: coco, visdrone, none (keep all, unknown) or a "
+        "names file (data.yaml, classes.txt) (default: the file's own names, else coco)",
     )
     p.add_argument(
         "--intrinsics",
@@ -78,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     opts = ImportOptions(
         detections=Path(args.detections) if args.detections else None,
         detections_format=args.detections_format,
+        detections_classes=args.detections_classes,
         intrinsics=Path(args.intrinsics) if args.intrinsics else None,
         hfov_deg=args.hfov,
         fps=args.fps,

@@ -18,7 +18,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", metavar="TRACKS", required=True, help="tracks file to write")
     p.add_argument(
-        "--format", default="mot", choices=("mot", "visdrone"), help="the detection file's format"
+        "--format",
+        default="mot",
+        choices=("mot", "visdrone", "yolo", "coco", "supervision"),
+        help="the detections' format (yolo: a folder of label files, needs the image size) "
+        "(default: mot)",
+    )
+    p.add_argument(
+        "--classes",
+        metavar="TABLE",
+        help="yolo/coco/supervision class ids: coco, visdrone, none or a names file "
+        "(default: the file's own names, else coco)",
     )
     p.add_argument(
         "--video",
@@ -69,7 +79,6 @@ def run(args: argparse.Namespace) -> int:
         if v is not None and v < 1:
             raise EyeskyError(f"--{name}", f"expected a positive number of pixels, got {v}")
     config = load_config(args.config)
-    dets = read_detection_file(args.detections, args.format, allow_empty=True).boxes
     frames = None
     size = None if args.width is None else (args.width, args.height)
     if args.video:
@@ -83,6 +92,18 @@ def run(args: argparse.Namespace) -> int:
                 f"{size[0]}x{size[1]}",
             )
         size = (frames.width, frames.height)
+    from eyesky.io.flight import CLASS_TABLES, frame_names_of
+
+    classes = args.classes
+    dets = read_detection_file(
+        args.detections,
+        args.format,
+        allow_empty=True,
+        image_size=size,
+        frame_names=frame_names_of(frames) if frames is not None else None,
+        classes=classes if classes in (None, *CLASS_TABLES) else Path(classes),
+    ).boxes
+    if frames is not None:
         if detections_beyond_video(dets, len(frames), args.detections):
             dets = dets.select(dets.frame <= len(frames))
     if size is not None:

@@ -1,5 +1,8 @@
 """MOTChallenge / VisDrone-MOT text files: detections, ground truth and tracker results.
 
+(Detections in other tools' formats, YOLO txt, COCO json and supervision's sinks, are read
+by :mod:`eyesky.io.detection_formats`; :func:`read_detection_file` reads them all.)
+
 All three are comma-separated rows with a frame number first (1-based) and a box
 ``bb_left, bb_top, bb_width, bb_height`` in 0-based OpenCV pixels (FORMATS.md).
 
@@ -12,8 +15,10 @@ All three are comma-separated rows with a frame number first (1-based) and a box
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -22,7 +27,10 @@ from eyesky.records import Boxes
 
 logger = logging.getLogger(__name__)
 
-FORMATS = ("mot", "visdrone")
+#: Detection file formats: MOTChallenge / VisDrone-MOT text (written and read here), and
+#: other tools' (read by :mod:`eyesky.io.detection_formats`).
+FORMATS = ("mot", "visdrone", "yolo", "coco", "supervision")
+TEXT_FORMATS = ("mot", "visdrone")
 
 
 #: Larger frame numbers or pixel coordinates are a misread file, not a video.
@@ -147,26 +155,51 @@ class DetectionFile:
     duplicates: int = 0
 
 
-def read_detections(path: str | Path, format: str = "mot", allow_empty: bool = False) -> Boxes:
-    """Read a detection file (``mot`` or ``visdrone``) into :class:`Boxes` (id = -1).
+def read_detections(
+    path: str | Path,
+    format: str = "mot",
+    allow_empty: bool = False,
+    **kwargs: Any,
+) -> Boxes:
+    """Read a detection file (any of :data:`FORMATS`) into :class:`Boxes` (id = -1).
 
     VisDrone categories 0 (ignored region) and 11 (others) are dropped.  An empty file is an
     error unless ``allow_empty`` (a flight where the detector saw nothing is legal, but an
     empty file is more often a mistake: it is logged as a warning).  Rows repeated exactly
-    are dropped with a warning.  A VisDrone-DET (image) annotation is refused.
+    are dropped with a warning.  A VisDrone-DET (image) annotation is refused.  ``kwargs``:
+    see :func:`read_detection_file`.
     """
-    return read_detection_file(path, format, allow_empty).boxes
+    return read_detection_file(path, format, allow_empty, **kwargs).boxes
 
 
 def read_detection_file(
-    path: str | Path, format: str = "mot", allow_empty: bool = False
+    path: str | Path,
+    format: str = "mot",
+    allow_empty: bool = False,
+    *,
+    image_size: tuple[int, int] | None = None,
+    frame_names: Mapping[str, int] | None = None,
+    classes: str | Path | None = None,
 ) -> DetectionFile:
-    """:func:`read_detections` with the count of duplicated rows it dropped."""
+    """:func:`read_detections` with the count of duplicated rows it dropped.
+
+    For the other tools' formats (:mod:`eyesky.io.detection_formats`): ``image_size``
+    (width, height) [px], needed by ``yolo`` (normalised boxes); ``frame_names``: image
+    name (no suffix) -> frame, the flight's frames folder, for per-image files (``yolo``,
+    a COCO dataset); ``classes``: ``coco``, ``visdrone``, ``none`` or a class names file
+    (:mod:`eyesky.io.classes`; default: the file's own names, else ``coco``).
+    """
     if format not in FORMATS:
         raise DetectionsError(
-            path, f"unknown detection format {format!r}; expected mot or visdrone"
+            path, f"unknown detection format {format!r}; expected one of {', '.join(FORMATS)}"
         )
     path = Path(path)
+    if format not in TEXT_FORMATS:
+        return _read_other(path, format, allow_empty, image_size, frame_names, classes)
+    if path.is_dir():
+        raise DetectionsError(
+            path, f"a folder, not a {format} file (a folder of YOLO labels: format yolo)"
+        )
     a, lines = _read_table(path, 7, "detection", allow_empty)
     if len(a) == 0:
         logger.warning("%s: the detection file holds no detections", path)
@@ -201,9 +234,37 @@ def read_detection_file(
     return DetectionFile(b, duplicates)
 
 
+def _read_other(
+    path: Path,
+    format: str,
+    allow_empty: bool,
+    image_size: tuple[int, int] | None,
+    frame_names: Mapping[str, int] | None,
+    classes: str | Path | None,
+) -> DetectionFile:
+    from eyesky.io import detection_formats as df
+
+    if format == "yolo":
+        rows, table = df.read_yolo(path, image_size, frame_names, classes)
+    elif format == "coco":
+        rows, table = df.read_coco(path, frame_names, classes)
+    else:
+        rows, table = df.read_supervision(path, classes)
+    if not rows.frame:
+        if not allow_empty:
+            raise DetectionsError(path, f"the {format} detections hold no boxes")
+        logger.warning("%s: the detection file holds no detections", path)
+        return DetectionFile(Boxes.empty())
+    boxes, repeats = df.finish(path, rows, table, MAX_FRAME, MAX_PIXELS)
+    if len(boxes) == 0:
+        logger.warning("%s: no box is of a class eyesky tracks", path)
+    logger.debug("%s: %d detections in %d frames (%s)", path, len(boxes), len(boxes.frames), format)
+    return DetectionFile(boxes, repeats)
+
+
 def write_detections(path: str | Path, boxes: Boxes, format: str = "visdrone") -> None:
     """Write detections in ``mot`` or ``visdrone`` format (sorted by frame)."""
-    if format not in FORMATS:
+    if format not in TEXT_FORMATS:
         raise ValueError(f"format must be mot or visdrone, not {format!r}")
     order = np.lexsort((np.arange(len(boxes)), boxes.frame))
     with open(path, "w", encoding="utf-8") as f:

@@ -37,10 +37,29 @@ logger = logging.getLogger(__name__)
 MANIFEST = "flight.yaml"
 
 
+DetectionFormat = Literal["mot", "visdrone", "yolo", "coco", "supervision"]
+
+
 @dataclass(frozen=True)
 class DetectionsSpec:
+    """The detection file: ``path`` (a file, or the folder of YOLO labels) and ``format``;
+    ``classes``: how a ``yolo``/``coco``/``supervision`` file's classes map to eyesky's
+    (``coco``, ``visdrone``, ``none`` or a class names file relative to the flight folder;
+    default: the file's own names, else ``coco``; :mod:`eyesky.io.classes`)."""
+
     path: str
-    format: Literal["mot", "visdrone"] = "mot"
+    format: DetectionFormat = "mot"
+    classes: str | None = None
+
+    def classes_at(self, root: Path) -> str | Path | None:
+        """``classes`` with a names file resolved against the flight folder ``root``."""
+        if self.classes is None or self.classes in CLASS_TABLES:
+            return self.classes
+        return root / self.classes
+
+
+#: The built-in class tables ``detections.classes`` may name (else it is a names file).
+CLASS_TABLES = ("coco", "visdrone", "none")
 
 
 @dataclass(frozen=True)
@@ -286,7 +305,12 @@ def load_flight(
                 "detection file not found (flight.yaml names a detector: eyesky run runs it)",
             )
         read = read_detection_file(
-            det_path, m.detections.format, allow_empty=allow_empty_detections
+            det_path,
+            m.detections.format,
+            allow_empty=allow_empty_detections,
+            image_size=(camera.width, camera.height),
+            frame_names=frame_names_of(frames),
+            classes=m.detections.classes_at(root),
         )
         detections, duplicates = read.boxes, read.duplicates
     warnings = InputWarnings(
@@ -298,6 +322,15 @@ def load_flight(
     )
     check = check_flight(telemetry, detections, m.first_frame_time, len(frames), frames.fps)
     return Flight(root, m, camera, telemetry, detections, warnings, check.faults, check.masked)
+
+
+def frame_names_of(frames: object) -> dict[str, int] | None:
+    """Image name (no suffix) -> frame number for a folder of images; None for a video."""
+    from eyesky.io.video import ImageFolder
+
+    if not isinstance(frames, ImageFolder):
+        return None
+    return {p.stem: k for k, p in enumerate(frames.files, start=1)}
 
 
 # --- telemetry at the video's frames: what every stage reads per frame ----------------------

@@ -87,7 +87,7 @@ def test_missing_file_and_format(tmp_path):
     with pytest.raises(DetectionsError, match="not found"):
         read_detections(tmp_path / "nope.txt")
     with pytest.raises(DetectionsError, match="unknown detection format"):
-        read_detections(tmp_path / "nope.txt", "yolo")
+        read_detections(tmp_path / "nope.txt", "kitti")
     (tmp_path / "empty.txt").write_text("")
     assert len(read_detections(tmp_path / "empty.txt", allow_empty=True)) == 0
 

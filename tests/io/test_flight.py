@@ -45,7 +45,7 @@ def test_manifest_loads_into_dataclasses(tmp_path):
         ({"mount": {"mode": "wobbly"}}, "key 'mount.mode': expected 'gimbal' or 'fixed'"),
         ({"camera": {"width": 64.5}}, "key 'camera.width': expected an integer"),
         ({"baro": {"reference": "last"}}, "key 'baro.reference'"),
-        ({"detections": {"path": "d.txt", "format": "yolo"}}, "key 'detections.format'"),
+        ({"detections": {"path": "d.txt", "format": "kitti"}}, "key 'detections.format'"),
         ({"fps": -3.0}, "key 'fps': expected a positive number"),
     ],
 )

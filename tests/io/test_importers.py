@@ -286,3 +286,80 @@ def test_import_with_intrinsics_and_detections(srt_dir, tmp_path, capsys):
     assert (
         code == 1 and "calibrated for 1920x1080 but the video is 160x96" in capsys.readouterr().err
     )
+
+
+def test_import_with_yolo_coco_and_supervision_detections(srt_dir, tmp_path, capsys):
+    """The same two boxes given as YOLO labels (with a names file), a COCO results list and a
+    supervision CSV: each import copies them in, flight.yaml names the format, and the flight
+    loads the boxes the VisDrone-MOT file gives."""
+    video = make_video(tmp_path / "v.mp4", 55, 1.0)
+    (tmp_path / "d.txt").write_text("1,-1,10,20,32,40,0.9,4,0,0\n3,-1,12,24,16,8,0.8,1,0,0\n")
+    labels = tmp_path / "predict" / "labels"
+    labels.mkdir(parents=True)
+    (labels / "v_1.txt").write_text(f"0 {26 / 160} {40 / 96} {32 / 160} {40 / 96} 0.9\n")
+    (labels / "v_3.txt").write_text(f"1 {20 / 160} {28 / 96} {16 / 160} {8 / 96} 0.8\n")
+    (tmp_path / "data.yaml").write_text("names: {0: car, 1: person}\n")
+    (tmp_path / "r.json").write_text(
+        '[{"image_id": 1, "category_id": 3, "bbox": [10, 20, 32, 40], "score": 0.9},'
+        ' {"image_id": 3, "category_id": 1, "bbox": [12, 24, 16, 8], "score": 0.8}]'
+    )
+    (tmp_path / "sv.csv").write_text(
+        "x_min,y_min,x_max,y_max,class_id,confidence,tracker_id,frame_index\n"
+        "10,20,42,60,2,0.9,,0\n12,24,28,32,0,0.8,,2\n"
+    )
+    base = ["-q", "import", "dji", str(video), str(srt_dir / "p4_rtk.SRT")]
+    want = None
+    cases = [
+        ("visdrone", tmp_path / "d.txt", [], "detections.txt"),
+        ("yolo", tmp_path / "predict", ["--detections-classes", str(tmp_path / "data.yaml")],
+         "labels/"),
+        ("coco", tmp_path / "r.json", [], "detections.json"),
+        ("supervision", tmp_path / "sv.csv", [], "detections.csv"),
+    ]  # fmt: skip
+    for fmt, path, extra, name in cases:
+        out = tmp_path / fmt
+        args = ["--out", str(out), "--detections", str(path), "--detections-format", fmt]
+        assert main([*base, *args, *extra]) == 0, capsys.readouterr().err
+        flight = load_flight(out)
+        assert flight.manifest.detections.format == fmt
+        assert flight.manifest.detections.path == name and (out / name).exists()
+        d = flight.detections
+        if want is None:
+            want = d
+        np.testing.assert_array_equal(d.frame, want.frame)
+        np.testing.assert_allclose(d.ltwh, want.ltwh, atol=1e-9)
+        np.testing.assert_array_equal(d.score, want.score)
+        np.testing.assert_array_equal(d.category, want.category)
+    assert (tmp_path / "yolo" / "classes.yaml").is_file()  # the names file travels along
+    # A bad box is one line naming the file, and no flight is left half written.
+    (labels / "v_4.txt").write_text("0 0.5 0.5 0.1\n")
+    args = ["--out", str(tmp_path / "bad"), "--detections", str(tmp_path / "predict")]
+    assert main([*base, *args, "--detections-format", "yolo"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "v_4.txt: line 1: expected 'class cx cy w h [conf]'" in err and "\n" not in err
+
+
+def test_yolo_labels_of_a_frames_folder_go_by_image_name(tmp_path):
+    """Images counted from 0 (000000.png is frame 1): their labels (000000.txt) are that frame,
+    through import and through flight.yaml."""
+    log = tmp_path / "in.tlog"
+    t0 = 1_700_000_000.0
+    with TlogWriter(log) as w:
+        for i in range(30):
+            t = t0 + 0.1 * i
+            w.baro(t, pressure_at_altitude(10.0, 1013.25))
+            w.attitude(t, 0.0, 0.0, 0.5)
+            w.gps(t, 47.0, 8.0, 500.0, 10.0)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for k in range(6):
+        cv2.imwrite(str(frames / f"{k:06d}.png"), np.full((48, 64, 3), 40 * k, np.uint8))
+    labels = tmp_path / "labels"
+    labels.mkdir()
+    (labels / "000000.txt").write_text("2 0.5 0.5 0.25 0.5 0.7\n")
+    (labels / "000004.txt").write_text("0 0.25 0.25 0.125 0.25 0.6\n")
+    opts = ImportOptions(fps=10.0, first_frame_time=t0, detections=labels, detections_format="yolo")
+    import_flight("tlog", frames, log, tmp_path / "f", opts)
+    d = load_flight(tmp_path / "f").detections
+    assert list(d.frame) == [1, 5] and list(d.category) == [4, 1]  # car, pedestrian
+    np.testing.assert_allclose(d.ltwh, [[24, 12, 16, 24], [12, 6, 8, 12]])

@@ -29,6 +29,7 @@ import numpy as np
 import yaml
 
 from eyesky.errors import EyeskyError, FlightError, TelemetryError
+from eyesky.io.flight import CLASS_TABLES, DetectionFormat
 from eyesky.io.importers.dji_srt import SrtTrack, read_srt
 from eyesky.io.importers.intrinsics import Intrinsics, read_intrinsics
 from eyesky.io.importers.samples import LogSamples, write_tlog
@@ -60,7 +61,10 @@ DJI_BARO_REFERENCE_HPA = 1013.25
 class ImportOptions:
     """What ``eyesky import`` takes besides the video and the log.
 
-    - ``detections``, ``detections_format``: a detection file to copy (else an empty one);
+    - ``detections``, ``detections_format``: a detection file (or YOLO label folder) to
+      check and copy (else an empty MOT file); ``detections_classes``: its class table
+      (``coco``, ``visdrone``, ``none`` or a names file, copied too; see
+      :mod:`eyesky.io.classes`);
     - ``intrinsics``: an OpenCV / ROS / COLMAP calibration file; else ``hfov_deg``;
     - ``fps``: the frame rate of an image folder;
     - ``first_frame_time``: log time of frame 1 on the log's own clock [s] (not for dji);
@@ -72,7 +76,8 @@ class ImportOptions:
     """
 
     detections: Path | None = None
-    detections_format: Literal["mot", "visdrone"] = "mot"
+    detections_format: DetectionFormat = "mot"
+    detections_classes: str | None = None
     intrinsics: Path | None = None
     hfov_deg: float | None = None
     fps: float | None = None
@@ -214,6 +219,17 @@ def _place_video(video: Path, out: Path, link: bool) -> str:
     return name + ("/" if video.is_dir() else "")
 
 
+def _place_detections(src: Path, format: str, out: Path) -> str:
+    """Copy the detections into the flight folder under a name that says their kind."""
+    if src.is_dir():  # YOLO labels (an ultralytics run folder holds them in labels/)
+        labels = src if any(src.glob("*.txt")) or not (src / "labels").is_dir() else src / "labels"
+        shutil.copytree(labels, out / "labels", ignore=shutil.ignore_patterns("*.cache"))
+        return "labels/"
+    name = "detections" + (src.suffix.lower() if format not in ("mot", "visdrone") else ".txt")
+    shutil.copy2(src, out / name)
+    return name
+
+
 def _first_trigger(log: Path) -> float | None:
     from eyesky.io.telemetry import load_telemetry
 
@@ -256,8 +272,18 @@ def import_flight(
             f"{frames.width}x{frames.height}",
         )
     dets = None
+    classes = opts.detections_classes
     if opts.detections is not None:
-        dets = read_detections(opts.detections, opts.detections_format, allow_empty=True)
+        from eyesky.io.flight import frame_names_of
+
+        dets = read_detections(
+            opts.detections,
+            opts.detections_format,
+            allow_empty=True,
+            image_size=(frames.width, frames.height),
+            frame_names=frame_names_of(frames),
+            classes=classes if classes in (None, *CLASS_TABLES) else Path(str(classes)),
+        )
 
     notes: list[str] = []
     mount: dict[str, Any] = {
@@ -322,11 +348,18 @@ def import_flight(
             first, sync = trig, "first camera trigger"
 
     video_entry = _place_video(video, out, opts.link)
-    det_name = "detections.txt"
+    det_entry: dict[str, Any] = {"path": "detections.txt", "format": opts.detections_format}
     if opts.detections is not None:
-        shutil.copy2(opts.detections, out / det_name)
+        det_entry["path"] = _place_detections(opts.detections, opts.detections_format, out)
+        if classes is not None and classes not in CLASS_TABLES:
+            names = Path(classes)
+            det_entry["classes"] = "classes" + names.suffix.lower()
+            shutil.copy2(names, out / det_entry["classes"])
+        elif classes is not None:
+            det_entry["classes"] = classes
     else:
-        (out / det_name).write_text("", encoding="utf-8")
+        (out / "detections.txt").write_text("", encoding="utf-8")
+        det_entry["format"] = "mot"
     camera: dict[str, Any] = {"width": frames.width, "height": frames.height}
     if intr is not None:
         camera.update(intr.to_manifest())
@@ -337,7 +370,7 @@ def import_flight(
         **({"fps": fps} if video.is_dir() else {}),
         "telemetry": telemetry,
         "first_frame_time": float(first),
-        "detections": {"path": det_name, "format": opts.detections_format},
+        "detections": det_entry,
         "camera": camera,
         "mount": mount,
         "baro": baro,
