@@ -201,6 +201,10 @@ class Telemetry:
       in the local ENU world; "up" is NaN where the log has no vertical speed.
     - ``home``: the world origin (HOME_POSITION, else the first 3D fix); None without GPS.
     - ``camera_triggers``: (K,) times of CAMERA_TRIGGER messages [s].
+    - ``gimbal``: the camera gimbal's angles where the log has them (``MOUNT_STATUS``,
+      ``GIMBAL_DEVICE_ATTITUDE_STATUS``, dataflash ``MNT``/``GIMB``), columns ("roll",
+      "pitch", "yaw") [rad]: roll and pitch about the horizon, yaw relative to the vehicle's
+      heading: the mount angles of mount mode ``gimbal`` (angular).
     """
 
     source: Path
@@ -210,6 +214,7 @@ class Telemetry:
     home: GeoPoint | None
     camera_triggers: Array = field(default_factory=lambda: np.zeros(0))
     gps_velocity: TimeSeries | None = None
+    gimbal: TimeSeries | None = None
 
     @property
     def start(self) -> float:

@@ -87,12 +87,17 @@ class CameraSpec:
 
 @dataclass(frozen=True)
 class MountSpec:
-    """Camera mount [deg]: ``gimbal`` (earth-stabilised) or ``fixed`` (rigid on the body)."""
+    """Camera mount [deg]: ``gimbal`` (earth-stabilised) or ``fixed`` (rigid on the body).
+
+    ``from_log``: where the log records the gimbal's angles (``MOUNT_STATUS``,
+    ``GIMBAL_DEVICE_ATTITUDE_STATUS``, dataflash ``MNT``/``GIMB``), use them at each frame
+    they cover instead of these angles (which stay for the frames they do not cover)."""
 
     mode: Literal["gimbal", "fixed"] = "gimbal"
     roll_deg: float = 0.0
     pitch_deg: float = -45.0
     yaw_deg: float = 0.0
+    from_log: bool = True
 
 
 @dataclass(frozen=True)
@@ -375,6 +380,9 @@ class FrameTelemetry:
     ``first_frame_time + times``); ``attitude``: (N, 3) roll, pitch, yaw [rad]; ``baro_alt``:
     (N,) [m]; ``gps_enu``: (N, 3) [m]; NaN where the log has no sample.  ``gps_velocity``:
     per row, the GPS velocity fixes since the previous frame (each fix once; empty: none).
+    ``mount``: the manifest's mount; ``gimbal``: (N, 3) the log's gimbal angles at each frame
+    (roll, pitch, yaw relative to the heading [rad], mount mode ``gimbal``), NaN where the
+    log has none (there ``mount``), or None: the mount alone.
     """
 
     times: Array
@@ -383,13 +391,23 @@ class FrameTelemetry:
     gps_enu: Array
     mount: Mount
     gps_velocity: tuple[tuple[VelocityFix, ...], ...] = ()
+    gimbal: Array | None = None
 
     def __len__(self) -> int:
         return len(self.times)
 
+    def mount_at(self, i: int) -> Mount:
+        """The camera mount at row ``i``: the log's gimbal angles there, else the manifest's."""
+        if self.gimbal is not None and np.all(np.isfinite(self.gimbal[i])):
+            roll, pitch, yaw = (float(v) for v in self.gimbal[i])
+            return Mount("gimbal", roll, pitch, yaw)
+        return self.mount
+
     def state(self, i: int) -> CameraState:
         """The camera pose from telemetry at row ``i`` (frame ``i + 1``)."""
-        return camera_state(self.attitude[i], self.baro_alt[i], self.gps_enu[i, :2], self.mount)
+        return camera_state(
+            self.attitude[i], self.baro_alt[i], self.gps_enu[i, :2], self.mount_at(i)
+        )
 
     @property
     def missing(self) -> np.ndarray:
@@ -441,4 +459,25 @@ def frame_telemetry(flight: Flight, n_frames: int, fps: float) -> FrameTelemetry
         for t0, t1 in flight.masked.get(kind, ()):
             values[(log_t > t0) & (log_t < t1)] = np.nan
     vel = velocity_fixes_at_frames(tel.gps_velocity, log_t)
-    return FrameTelemetry(times, att, baro, gps, mount_of(flight.manifest), vel)
+    gimbal = None
+    if tel.gimbal is not None and flight.manifest.mount.from_log:
+        gimbal = gimbal_at(tel.gimbal, log_t)
+    return FrameTelemetry(times, att, baro, gps, mount_of(flight.manifest), vel, gimbal)
+
+
+#: Frames between two gimbal samples further apart than this [s] take the manifest's mount:
+#: a gimbal moves faster than a straight line over such a gap would say (a log dropout).
+GIMBAL_MAX_GAP_S = 2.0
+
+
+def gimbal_at(gimbal: TimeSeries, log_t: Array) -> Array:
+    """The gimbal's angles at the times ``log_t`` (M,) [s, the log's clock]: (M, 3)
+    interpolated, NaN outside its samples and inside gaps over :data:`GIMBAL_MAX_GAP_S`."""
+    out = gimbal.at(log_t)
+    t = gimbal.t
+    if len(t) > 1:
+        k = np.clip(np.searchsorted(t, log_t), 1, len(t) - 1)
+        # absolute tolerance only: unix times are 1.7e9 s, where any relative one is seconds
+        exact = (np.abs(t[k] - log_t) < 1e-6) | (np.abs(t[k - 1] - log_t) < 1e-6)
+        out[(t[k] - t[k - 1] > GIMBAL_MAX_GAP_S) & ~exact] = np.nan
+    return out

@@ -24,6 +24,11 @@ frames; corrupt bytes are skipped by pymavlink's robust parser):
 - ``HOME_POSITION``: the world origin (the last one in the log: home is re-set at arming,
   and an earlier one may predate it).
 - ``CAMERA_TRIGGER``: record stamps of the triggers.
+- The camera gimbal, where the log has it: ``GIMBAL_DEVICE_ATTITUDE_STATUS`` (the gimbal
+  device's quaternion ``q`` (w, x, y, z), Z-Y-X Euler; its yaw in the earth frame where
+  ``flags`` has YAW_IN_EARTH_FRAME (64), or, without either frame flag, YAW_LOCK (16); else
+  relative to the vehicle's heading), else ArduPilot's ``MOUNT_STATUS`` (``pointing_a/b/c``:
+  pitch, roll, yaw [cdeg]; roll and pitch earth-referenced, yaw relative to the heading).
 
 A .tlog may hold frames from several systems (a GCS, a gimbal, a companion computer); each
 kind is read from the one (system, component) that sent most of that kind.
@@ -39,6 +44,15 @@ kind is read from the one (system, component) that sent most of that kind.
   in ``T``: ``T`` is used there.  Velocity from the same messages: ``Spd`` [m/s] over ground,
   ``GCrs`` [deg from north], ``VZ`` [m/s, down] -> ENU [m/s] ("up" NaN without ``VZ``).
 - ``CAM``: camera trigger times, where they carry a boot-clock stamp.
+- ``MNT`` (ArduPilot 4.3+; instance 0), else ``GIMB`` where it has the same fields: the
+  mount's ``Roll``, ``Pitch`` [deg, earth frame] and yaw [deg]: ``YawB`` (relative to the
+  heading), else ``YawE`` (earth frame), else ``Yaw`` (taken as relative); none: 0 (a
+  two-axis gimbal turns with the vehicle).
+
+The gimbal's angles become :attr:`~eyesky.records.Telemetry.gimbal`: roll and pitch about the
+horizon and yaw relative to the vehicle's heading (FORMATS.md mount mode ``gimbal``); an
+earth-frame yaw is made relative with the vehicle's yaw (``ATTITUDE`` / ``ATT``) at the same
+time, and dropped where the log has no attitude then.
 
 Every kind is cleaned the same way: non-finite samples and values outside physical ranges
 dropped (dataflash has no checksums, so a corrupt payload behind an intact header decodes to
@@ -86,6 +100,7 @@ __all__ = [
     "BARO_COLUMNS",
     "GPS_COLUMNS",
     "GPS_VELOCITY_COLUMNS",
+    "GIMBAL_COLUMNS",
     "ISA_EXPONENT",
     "ISA_LAPSE_K_PER_M",
     "ISA_SCALE_HEIGHT_M",
@@ -99,6 +114,7 @@ BARO_COLUMNS: tuple[str, ...] = ("alt", "pressure")
 ATTITUDE_COLUMNS: tuple[str, ...] = ("roll", "pitch", "yaw")
 GPS_COLUMNS: tuple[str, ...] = ("east", "north", "up", "lat", "lon", "alt", "satellites", "hdop")
 GPS_VELOCITY_COLUMNS: tuple[str, ...] = ("east", "north", "up")
+GIMBAL_COLUMNS: tuple[str, ...] = ("roll", "pitch", "yaw")
 
 # --------------------------------------------------------------------------------------
 # The ISA standard atmosphere (troposphere), the one place these formulas live.
@@ -142,8 +158,12 @@ _TLOG_TYPES = (
     "GLOBAL_POSITION_INT",
     "HOME_POSITION",
     "CAMERA_TRIGGER",
+    "GIMBAL_DEVICE_ATTITUDE_STATUS",
+    "MOUNT_STATUS",
 )
-_BIN_TYPES = ("BARO", "ATT", "GPS", "CAM")
+_BIN_TYPES = ("BARO", "ATT", "GPS", "CAM", "MNT", "GIMB")
+#: GIMBAL_DEVICE_FLAGS bits that say which frame the gimbal's yaw is in (MAVLink common).
+_YAW_LOCK, _YAW_IN_VEHICLE_FRAME, _YAW_IN_EARTH_FRAME = 16, 32, 64
 _Getter = Callable[[str], Any]
 _UINT16_UNKNOWN = 65535  # MAVLink's "unknown" for uint16 fields (vel, cog, eph)
 BoolArray = NDArray[np.bool_]
@@ -172,6 +192,9 @@ class _Raw:
     vel: list[tuple[float, float, float]] = field(default_factory=list)  # ENU [m/s]
     home: GeoPoint | None = None
     triggers: list[float] = field(default_factory=list)
+    gimbal_t: list[float] = field(default_factory=list)
+    gimbal: list[tuple[float, float, float, float]] = field(default_factory=list)  # r, p, y, earth
+    gimbal_source: str = ""
     notes: list[str] = field(default_factory=list)
 
 
@@ -301,11 +324,50 @@ def _read_tlog(path: Path) -> _Raw:
         if len({h.as_tuple() for h in homes}) > 1:
             raw.notes.append(f"{len(homes)} HOME_POSITION messages disagree; the last is used")
     raw.triggers = [t for _, t, _ in rows["CAMERA_TRIGGER"]]
+    if rows["GIMBAL_DEVICE_ATTITUDE_STATUS"]:
+        raw.gimbal_source = "GIMBAL_DEVICE_ATTITUDE_STATUS"
+        for _, t, m in rows["GIMBAL_DEVICE_ATTITUDE_STATUS"]:
+            euler = _euler_of_quaternion(m.q)
+            if euler is not None:
+                raw.gimbal_t.append(t)
+                raw.gimbal.append((*euler, float(_gimbal_yaw_in_earth(int(m.flags)))))
+    elif rows["MOUNT_STATUS"]:
+        raw.gimbal_source = "MOUNT_STATUS"
+        for _, t, m in rows["MOUNT_STATUS"]:
+            pitch, roll, yaw = (
+                math.radians(v / 100.0) for v in (m.pointing_a, m.pointing_b, m.pointing_c)
+            )
+            raw.gimbal_t.append(t)
+            raw.gimbal.append((roll, pitch, yaw, 0.0))
     logger.debug("%s: tlog messages %s", path, {k: len(v) for k, v in rows.items() if len(v)})
     return raw
 
 
 _Row = tuple[tuple[int, int], float, Any]
+
+
+def _gimbal_yaw_in_earth(flags: int) -> bool:
+    """GIMBAL_DEVICE_ATTITUDE_STATUS: whether its yaw is in the earth frame (MAVLink: the
+    frame flags if either is set, else YAW_LOCK for backwards compatibility)."""
+    if flags & _YAW_IN_EARTH_FRAME:
+        return True
+    if flags & _YAW_IN_VEHICLE_FRAME:
+        return False
+    return bool(flags & _YAW_LOCK)
+
+
+def _euler_of_quaternion(q: Sequence[float]) -> tuple[float, float, float] | None:
+    """Z-Y-X Euler angles (roll, pitch, yaw) [rad] of a Hamilton quaternion (w, x, y, z);
+    None for a non-finite or zero one (a gimbal that does not know its attitude)."""
+    from scipy.spatial.transform import Rotation
+
+    from eyesky.frames import euler_from_matrix
+
+    w, x, y, z = (float(v) for v in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(n) or n < 1e-6:
+        return None
+    return euler_from_matrix(Rotation.from_quat([x, y, z, w]).as_matrix())
 
 
 def _tlog_rows(conn: Any) -> dict[str, list[_Row]]:
@@ -411,6 +473,31 @@ def _df_sample(typ: str, fields: Sequence[str], get: _Getter, raw: _Raw) -> bool
         if tt is None:  # old CAM messages carry only the GPS time
             return None
         raw.triggers.append(tt[0])
+    elif typ in ("MNT", "GIMB"):
+        if "I" in fields and int(get("I")) != 0:
+            return None  # the first mount only
+        if "Roll" not in fields or "Pitch" not in fields:
+            return None  # not a layout with the mount's angles
+        if raw.gimbal_source not in ("", typ):
+            return None  # MNT and GIMB both: the first kind met
+        tt = _df_time(get, fields)
+        if tt is None:
+            return None
+        raw.gimbal_source = typ
+        yaw, earth = 0.0, False
+        for name, is_earth in (("YawB", False), ("YawE", True), ("Yaw", False)):
+            if name in fields:
+                yaw, earth = float(get(name)), is_earth
+                break
+        raw.gimbal_t.append(tt[0])
+        raw.gimbal.append(
+            (
+                math.radians(float(get("Roll"))),
+                math.radians(float(get("Pitch"))),
+                math.radians(yaw),
+                float(earth),
+            )
+        )
     else:
         return None
     return tt[1]
@@ -654,19 +741,21 @@ def _build(path: Path, raw: _Raw, p_ref: float | None, *, tlog: bool, what: str)
 
     if baro is None and attitude is None and gps is None:
         raise TelemetryError(path, f"no usable barometer, attitude or GPS messages in this {what}")
+    gimbal = _gimbal(raw, attitude, dropped)
 
     trig = np.unique(np.asarray(raw.triggers, dtype=float))
     trig = trig[np.isfinite(trig)]
     for note in raw.notes:
         logger.debug("%s: %s", path, note)
     logger.debug(
-        "%s: baro %d, attitude %d, gps %d, gps velocity %d, camera triggers %d, dropped %s, "
-        "home %s",
+        "%s: baro %d, attitude %d, gps %d, gps velocity %d, gimbal %d, camera triggers %d, "
+        "dropped %s, home %s",
         path,
         len(baro) if baro is not None else 0,
         len(attitude) if attitude is not None else 0,
         len(gps) if gps is not None else 0,
         len(gps_velocity) if gps_velocity is not None else 0,
+        len(gimbal) if gimbal is not None else 0,
         len(trig),
         dropped,
         home,
@@ -679,4 +768,37 @@ def _build(path: Path, raw: _Raw, p_ref: float | None, *, tlog: bool, what: str)
         home=home,
         camera_triggers=trig,
         gps_velocity=gps_velocity,
+        gimbal=gimbal,
     )
+
+
+def _gimbal(raw: _Raw, attitude: TimeSeries | None, dropped: dict[str, int]) -> TimeSeries | None:
+    """The gimbal's samples as mount angles: roll, pitch and yaw relative to the heading."""
+    if not raw.gimbal_t:
+        return None
+    t, v, dropped["gimbal"] = _clean(
+        raw.gimbal_t,
+        raw.gimbal,
+        4,
+        lambda v: np.all(np.abs(v[:, :3]) <= 2.0 * np.pi + 1e-6, axis=1),
+    )
+    earth = v[:, 3] > 0.5
+    if earth.any():
+        vehicle_yaw = (
+            attitude.at(t[earth])[:, 2]
+            if attitude is not None
+            else np.full(int(earth.sum()), np.nan)
+        )
+        v[earth, 2] -= vehicle_yaw
+        ok = np.isfinite(v[:, 2])
+        if not ok.all():
+            raw.notes.append(
+                f"{int((~ok).sum())} gimbal samples with an earth-frame yaw dropped: no vehicle "
+                "attitude at their time"
+            )
+            dropped["gimbal"] += int((~ok).sum())
+            t, v = t[ok], v[ok]
+    if not len(t):
+        return None
+    raw.notes.append(f"gimbal angles from {raw.gimbal_source} ({len(t)} samples)")
+    return TimeSeries(t, _wrap(v[:, :3]), GIMBAL_COLUMNS, angular=(0, 1, 2))

@@ -6,8 +6,10 @@ logs, the two lowest bits of the stamp are cleared (pymavlink reads them as a li
 so record stamps have a 4 µs resolution.
 
 Frames are MAVLink 2, packed with pymavlink's generated ``common`` dialect (every message
-written here is in ``common``, so any dialect reads them back).  The vehicle's boot time is
-the time of the first message written; ``time_boot_ms`` fields count from it.
+written here is in ``common``, so any dialect reads them back, except ``MOUNT_STATUS``, which
+is ArduPilot's: ``ardupilotmega``, the dialect pymavlink reads with by default).  The
+vehicle's boot time is the time of the first message written; ``time_boot_ms`` fields count
+from it.
 
 Used by the simulator to write the telemetry of a simulated flight, and by tests::
 
@@ -230,6 +232,38 @@ class TlogWriter:
                 approach_y=0.0,
                 approach_z=0.0,
                 time_usec=round(t_unix * 1e6),
+            ),
+        )
+
+    def mount_status(
+        self, t_unix: float, pitch_deg: float, roll_deg: float, yaw_deg: float, mode: int = 2
+    ) -> None:
+        """MOUNT_STATUS (ArduPilot): the mount's pitch, roll [deg] (earth frame) and yaw [deg]
+        relative to the vehicle's heading, as ``pointing_a/b/c`` [cdeg]; ``mode``:
+        MAV_MOUNT_MODE (2: MAVLink targeting)."""
+        from pymavlink.dialects.v20 import ardupilotmega
+
+        self._stamp(t_unix)
+        cdeg = [
+            _clamp_int(round(v * 100.0), -(2**31), 2**31 - 1)
+            for v in (pitch_deg, roll_deg, yaw_deg)
+        ]
+        msg = ardupilotmega.MAVLink_mount_status_message(0, 0, *cdeg, int(mode))
+        self._write(t_unix, msg)
+
+    def gimbal_attitude(
+        self, t_unix: float, q_wxyz: tuple[float, float, float, float], flags: int
+    ) -> None:
+        """GIMBAL_DEVICE_ATTITUDE_STATUS: the gimbal's attitude quaternion (w, x, y, z) and
+        GIMBAL_DEVICE_FLAGS ``flags`` (YAW_IN_EARTH_FRAME 64 / YAW_IN_VEHICLE_FRAME 32, or the
+        older YAW_LOCK 16: which frame the yaw is in)."""
+        boot_ms = self._stamp(t_unix)
+        nan = float("nan")
+        q = [float(v) for v in q_wxyz]
+        self._write(
+            t_unix,
+            self._mav.gimbal_device_attitude_status_encode(
+                0, 0, boot_ms, int(flags), q, nan, nan, nan, 0
             ),
         )
 

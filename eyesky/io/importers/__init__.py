@@ -385,6 +385,12 @@ def import_flight(
     if dets is not None and len(dets) and int(dets.frame.max()) > n:
         notes.append(f"detections reach frame {int(dets.frame.max())}, the video has {n}")
     tel = flight.telemetry
+    if tel.gimbal is not None and kind in ("tlog", "bin"):
+        notes.append(
+            f"the log gives the gimbal's angles ({len(tel.gimbal)} samples): the camera mount "
+            "at each frame they cover (mount: in flight.yaml for the frames they do not)"
+        )
+        logger.info("%s: %s", log, notes[-1])
     log_end = max(
         (float(s.t[-1]) for s in (tel.baro, tel.attitude, tel.gps) if s is not None and len(s)),
         default=math.nan,
