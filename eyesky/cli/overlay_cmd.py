@@ -9,7 +9,7 @@ from eyesky.cli._args import Deprecated
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "overlay", help="draw a run's boxes, track ids and ranges over its video (mp4)"
+        "overlay", help="draw a run's boxes, track ids and ranges over its video (H.264 mp4)"
     )
     p.add_argument("run", metavar="RUN", help="run folder (from eyesky run)")
     p.add_argument(
@@ -17,6 +17,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", metavar="FILE", help="video to write (default: RUN/overlay.mp4)")
     p.add_argument("--video", metavar="FILE", dest="out", action=Deprecated, new="--out")
+    p.add_argument(
+        "--codec",
+        default="h264",
+        choices=("h264", "mp4v"),
+        help="h264: plays in web browsers (PyAV's FFmpeg); mp4v: OpenCV's MPEG-4 Part 2 "
+        "(default: h264, mp4v with a warning where H.264 cannot be written)",
+    )
     p.set_defaults(func=run)
 
 
@@ -25,6 +32,8 @@ def run(args: argparse.Namespace) -> int:
     from eyesky.viz.overlay import render_overlay
 
     with frame_bar("overlay", disable=getattr(args, "quiet", False)) as bar:
-        path = render_overlay(args.run, flight_dir=args.flight, out_path=args.out, progress=bar)
+        path = render_overlay(
+            args.run, flight_dir=args.flight, out_path=args.out, progress=bar, codec=args.codec
+        )
     print(f"wrote {path}")
     return 0

@@ -9,10 +9,19 @@ video time and the number of objects in view.
 Frames are streamed: one is read, drawn and written at a time, so memory does not grow with
 the flight.  The video is written under a temporary name and renamed when complete, so a
 failed or interrupted render never leaves a file that looks finished.
+
+The video is H.264 (High profile, yuv420p, the ``moov`` index before the data:
+``+faststart``), the one codec every browser plays in an ``.mp4``, encoded by the FFmpeg that
+PyAV's wheels bundle (``libx264``; ``libopenh264`` where a PyAV built on a system FFmpeg has
+only that).  OpenCV's own writer cannot: its wheels carry no H.264 encoder.  Odd image sizes
+are padded by one edge pixel (yuv420p needs even ones).  Where PyAV is missing or has no H.264
+encoder, OpenCV writes MPEG-4 Part 2 (``mp4v``, which browsers do not play) with a warning,
+and Motion-JPEG ``.avi`` where it cannot even do that.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
@@ -43,17 +52,21 @@ def render_overlay(
     flight_dir: str | Path | None = None,
     out_path: str | Path | None = None,
     progress: Progress | None = None,
+    codec: str = "h264",
 ) -> Path:
     """Draw a run's tracks over its flight's frames and write the video; returns its path.
 
     ``run_dir``: a run folder (needs ``tracks.txt``; ``objects.csv`` for the ranges — without
     it every range reads ``-`` and a warning is logged).  ``flight_dir``: the flight folder,
     by default ``summary.json``'s ``"flight"``.  ``out_path``: default ``RUN/overlay.mp4``.
-    The video is MPEG-4 (``mp4v``) at the flight's frame rate; where OpenCV cannot open an
-    mp4 writer it falls back to Motion-JPEG in ``.avi`` (logged as a warning, and the
-    returned path says which).  Raises :class:`EyeskyError` for a missing run file, a
-    flight whose frames are missing, or tracks past the last frame.
+    ``codec``: ``h264`` (default; plays in browsers) or ``mp4v`` (OpenCV's MPEG-4 Part 2).
+    The video is at the flight's frame rate; where H.264 cannot be written it falls back to
+    ``mp4v``, and where OpenCV cannot open an mp4 writer to Motion-JPEG in ``.avi`` (each
+    logged as a warning; the returned path says which file).  Raises :class:`EyeskyError`
+    for a missing run file, a flight whose frames are missing, or tracks past the last frame.
     """
+    if codec not in CODECS:
+        raise ValueError(f"codec must be one of {CODECS}, not {codec!r}")
     import cv2
 
     run = Path(run_dir)
@@ -80,7 +93,7 @@ def render_overlay(
     except OSError as e:
         raise EyeskyError(out.parent, f"cannot create output folder ({e.strerror})") from None
     size = (frames.width, frames.height)
-    writer, out = _open_writer(cv2, out, frames.fps, size)
+    writer, out = _open_writer(cv2, out, frames.fps, size, codec)
     partial = out.with_name(out.stem + ".partial" + out.suffix)
     by_frame = tracks.by_frame()
     total = len(frames)
@@ -94,7 +107,8 @@ def render_overlay(
             if progress is not None:
                 progress(k, total, {"objects": len(boxes)})
     except BaseException:
-        writer.release()
+        with contextlib.suppress(Exception):  # the first error is the one to report
+            writer.release()
         partial.unlink(missing_ok=True)
         raise
     writer.release()
@@ -133,8 +147,98 @@ def _ranges(path: Path) -> dict[tuple[int, int], float]:
     }
 
 
-def _open_writer(cv2: Any, out: Path, fps: float, size: tuple[int, int]) -> tuple[Any, Path]:
-    """An open VideoWriter on the partial name of ``out`` (mp4v, else MJPG .avi)."""
+#: The overlay codecs :func:`render_overlay` writes.
+CODECS = ("h264", "mp4v")
+#: FFmpeg's H.264 encoders, in the order tried (PyAV's wheels have libx264).
+H264_ENCODERS = ("libx264", "libopenh264")
+
+
+class _H264Writer:
+    """cv2.VideoWriter's ``write``/``release`` over PyAV: H.264, yuv420p, ``+faststart``."""
+
+    def __init__(self, av: Any, path: Path, fps: float, size: tuple[int, int], encoder: str):
+        from fractions import Fraction
+
+        self.size = size
+        self.even = (size[0] + size[0] % 2, size[1] + size[1] % 2)
+        options = (
+            {"movflags": "+faststart"} if path.suffix.lower() in (".mp4", ".m4v", ".mov") else {}
+        )
+        self.container = av.open(str(path), mode="w", options=options)
+        try:
+            self.stream = self.container.add_stream(
+                encoder, rate=Fraction(fps).limit_denominator(1_000_000)
+            )
+            self.stream.width, self.stream.height = self.even
+            self.stream.pix_fmt = "yuv420p"
+            if encoder == "libx264":
+                # visually lossless for drawn boxes and text; veryfast: ~3x realtime at 1080p
+                self.stream.options = {"crf": "20", "preset": "veryfast"}
+            self.stream.codec_context.open()  # fails here, not at the first frame
+        except BaseException:
+            self.container.close()
+            raise
+        self.av = av
+        self.count = 0
+
+    def write(self, image: np.ndarray) -> None:
+        import cv2
+
+        if self.even != self.size:
+            dx, dy = self.even[0] - self.size[0], self.even[1] - self.size[1]
+            image = cv2.copyMakeBorder(image, 0, dy, 0, dx, cv2.BORDER_REPLICATE)
+        frame = self.av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="bgr24")
+        frame.pts = self.count
+        self.count += 1
+        for packet in self.stream.encode(frame):
+            self.container.mux(packet)
+
+    def release(self) -> None:
+        try:
+            for packet in self.stream.encode():
+                self.container.mux(packet)
+        finally:
+            self.container.close()
+
+
+def _h264_writer(out: Path, fps: float, size: tuple[int, int]) -> tuple[Any, str | None]:
+    """An H.264 writer on ``out`` and None, or None and why there is none."""
+    try:
+        import av
+    except ImportError:
+        return None, "PyAV (the av package) is not installed"
+    errors = []
+    for encoder in H264_ENCODERS:
+        try:
+            av.Codec(encoder, "w")
+        except Exception:
+            continue
+        try:
+            return _H264Writer(av, out, fps, size, encoder), None
+        except Exception as e:  # an encoder that is there but will not open (no licence, ...)
+            errors.append(
+                f"{encoder}: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+            )
+            out.unlink(missing_ok=True)
+    return None, "PyAV has no working H.264 encoder" + (f" ({'; '.join(errors)})" if errors else "")
+
+
+def _open_writer(
+    cv2: Any, out: Path, fps: float, size: tuple[int, int], codec: str = "h264"
+) -> tuple[Any, Path]:
+    """An open writer on the partial name of ``out``: H.264 (PyAV), else mp4v, else MJPG
+    ``.avi`` (OpenCV); returns it and the final path."""
+    partial = out.with_name(out.stem + ".partial" + out.suffix)
+    if codec == "h264":
+        writer, why = _h264_writer(partial, fps, size)
+        if writer is not None:
+            return writer, out
+        logger.warning(
+            "%s: cannot write H.264 (%s): writing MPEG-4 Part 2 (mp4v), which web browsers do "
+            "not play (pip install av)",
+            out,
+            why,
+        )
     tries = [(out, "mp4v"), (out.with_suffix(".avi"), "MJPG")]
     for k, (path, fourcc) in enumerate(tries):
         partial = path.with_name(path.stem + ".partial" + path.suffix)
@@ -241,4 +345,4 @@ def draw_frame(
     return image
 
 
-__all__ = ["NO_RANGE", "draw_frame", "render_overlay"]
+__all__ = ["CODECS", "NO_RANGE", "draw_frame", "render_overlay"]

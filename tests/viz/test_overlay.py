@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import logging
 import shutil
+import struct
+import sys
 
 import cv2
 import numpy as np
@@ -122,6 +124,7 @@ def test_without_objects_every_range_is_a_dash(synth, caplog):
 
 
 def test_falls_back_to_mjpg_avi_when_mp4_cannot_open(synth, monkeypatch, caplog):
+    monkeypatch.setitem(sys.modules, "av", None)  # no PyAV: OpenCV's writers
     real = cv2.VideoWriter
     mp4v = cv2.VideoWriter_fourcc(*"mp4v")
 
@@ -143,3 +146,71 @@ def test_cli_writes_the_video(synth, tmp_path, capsys):
     assert len(_decode(video)) == synth.n_frames
     assert _cli(["-q", "overlay", str(synth.run), "--flight", str(synth.flight)]) == 0
     assert (synth.run / "overlay.mp4").is_file()
+
+
+def _top_level_boxes(path) -> list[bytes]:
+    """The ISO-BMFF (mp4) top-level box types in file order."""
+    data = path.read_bytes()
+    types, i = [], 0
+    while i + 8 <= len(data):
+        size, kind = struct.unpack(">I4s", data[i : i + 8])
+        if size == 1:  # a 64-bit size follows
+            size = struct.unpack(">Q", data[i + 8 : i + 16])[0]
+        types.append(kind)
+        if size < 8:
+            break
+        i += size
+    return types
+
+
+def test_video_is_h264_that_browsers_play(synth):
+    """H.264 in mp4, yuv420p, the moov index before the media data (+faststart: a browser
+    starts playing before the whole file is there), every frame decoding back."""
+    av = pytest.importorskip("av", reason="PyAV is a core dependency (make env installs it)")
+    out = render_overlay(synth.run)
+    assert out.suffix == ".mp4"
+    boxes = _top_level_boxes(out)
+    assert boxes[0] == b"ftyp" and boxes.index(b"moov") < boxes.index(b"mdat"), boxes
+    with av.open(str(out)) as c:
+        v = c.streams.video[0]
+        assert v.codec_context.name == "h264"
+        assert v.codec_context.pix_fmt == "yuv420p"
+        assert (v.width, v.height) == (synth.width, synth.height)
+        assert float(v.average_rate) == pytest.approx(synth.fps)
+        frames = [f.to_ndarray(format="bgr24") for f in c.decode(video=0)]
+    assert len(frames) == synth.n_frames
+    raw = synth.frame_image(4).astype(int)
+    assert np.abs(frames[3][100:, 100:].astype(int) - raw[100:, 100:]).mean() < 4
+    assert b"avc1" in out.read_bytes()  # the sample entry of the H.264 track
+    assert len(_decode(out)) == synth.n_frames  # OpenCV reads it back too
+
+
+def test_odd_image_size_is_padded_to_even(synth):
+    av = pytest.importorskip("av", reason="PyAV is a core dependency (make env installs it)")
+    for p in sorted((synth.flight / "frames").iterdir()):
+        cv2.imwrite(str(p), cv2.imread(str(p))[:119, :159])
+    out = render_overlay(synth.run)
+    with av.open(str(out)) as c:
+        v = c.streams.video[0]
+        assert (v.width, v.height) == (160, 120) and v.codec_context.name == "h264"
+        last = [f.to_ndarray(format="bgr24") for f in c.decode(video=0)][-1].astype(int)
+    # the padding repeats the last column and row
+    assert np.abs(last[:119, 159] - last[:119, 158]).mean() < 6
+
+
+def test_without_pyav_writes_mp4v_with_a_warning(synth, monkeypatch, caplog):
+    monkeypatch.setitem(sys.modules, "av", None)
+    with caplog.at_level(logging.WARNING):
+        out = render_overlay(synth.run)
+    assert out == synth.run / "overlay.mp4"
+    assert "cannot write H.264 (PyAV (the av package) is not installed)" in caplog.text
+    assert "browsers do not play" in caplog.text
+    assert b"mp4v" in out.read_bytes() and b"avc1" not in out.read_bytes()
+    assert len(_decode(out)) == synth.n_frames
+    caplog.clear()
+    monkeypatch.undo()
+    with caplog.at_level(logging.WARNING):
+        out = render_overlay(synth.run, codec="mp4v")  # asked for: no warning
+    assert b"mp4v" in out.read_bytes() and "H.264" not in caplog.text
+    with pytest.raises(ValueError, match="codec must be one of"):
+        render_overlay(synth.run, codec="vp9")
