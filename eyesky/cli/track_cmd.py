@@ -95,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     from eyesky.io.flight import CLASS_TABLES, frame_names_of
 
     classes = args.classes
+    if classes is not None and args.format in ("mot", "visdrone"):
+        raise EyeskyError("--classes", f"is for yolo, coco and supervision, not {args.format}")
     dets = read_detection_file(
         args.detections,
         args.format,

@@ -194,6 +194,8 @@ def read_detection_file(
             path, f"unknown detection format {format!r}; expected one of {', '.join(FORMATS)}"
         )
     path = Path(path)
+    if classes is not None and format in TEXT_FORMATS:
+        raise ValueError(f"classes is for yolo, coco and supervision detections, not {format}")
     if format not in TEXT_FORMATS:
         return _read_other(path, format, allow_empty, image_size, frame_names, classes)
     if path.is_dir():

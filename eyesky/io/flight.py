@@ -174,6 +174,13 @@ def load_manifest(flight_dir: str | Path) -> Manifest:
         v = getattr(m.camera, name)
         if v is not None and v <= 0:
             raise FlightError(path, f"key 'camera.{name}': expected a positive integer, got {v}")
+    d = m.detections
+    if d is not None and d.classes is not None and d.format in ("mot", "visdrone"):
+        raise FlightError(
+            path,
+            f"key 'detections.classes': {d.format} files carry VisDrone category ids (or none); "
+            "classes is for yolo, coco and supervision detections",
+        )
     if m.detector is not None and not m.detector.weights.strip():
         raise FlightError(path, "key 'detector.weights': expected a file path or 'small'")
     if m.camera.hfov_deg is not None and not 1.0 < m.camera.hfov_deg < 179.0:

@@ -241,6 +241,8 @@ def test_wrong_shape_of_input(tmp_path):
         read_detections(tmp_path / "one.txt", "supervision")
     with pytest.raises(DetectionsError, match="names file not found"):
         read_detections(tmp_path / "labels", "yolo", image_size=(W, H), classes="cocco")
+    with pytest.raises(ValueError, match="classes is for yolo"):
+        read_detections(tmp_path / "one.txt", "mot", classes="coco")
     (tmp_path / "empty").mkdir()
     with pytest.raises(DetectionsError, match="hold no boxes"):
         read_detections(tmp_path / "empty", "yolo", image_size=(W, H))

@@ -46,6 +46,7 @@ def test_manifest_loads_into_dataclasses(tmp_path):
         ({"camera": {"width": 64.5}}, "key 'camera.width': expected an integer"),
         ({"baro": {"reference": "last"}}, "key 'baro.reference'"),
         ({"detections": {"path": "d.txt", "format": "kitti"}}, "key 'detections.format'"),
+        ({"detections": {"path": "d.txt", "classes": "coco"}}, "key 'detections.classes'"),
         ({"fps": -3.0}, "key 'fps': expected a positive number"),
     ],
 )

@@ -337,6 +337,9 @@ def test_import_with_yolo_coco_and_supervision_detections(srt_dir, tmp_path, cap
     assert main([*base, *args, "--detections-format", "yolo"]) == 1
     err = capsys.readouterr().err.strip()
     assert "v_4.txt: line 1: expected 'class cx cy w h [conf]'" in err and "\n" not in err
+    args = ["--out", str(tmp_path / "bad2"), "--detections", str(tmp_path / "d.txt")]
+    assert main([*base, *args, "--detections-classes", "coco"]) == 1
+    assert "--detections-classes: is for yolo, coco and supervision" in capsys.readouterr().err
 
 
 def test_yolo_labels_of_a_frames_folder_go_by_image_name(tmp_path):

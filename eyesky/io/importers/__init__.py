@@ -273,6 +273,11 @@ def import_flight(
         )
     dets = None
     classes = opts.detections_classes
+    if classes is not None and opts.detections_format in ("mot", "visdrone"):
+        raise EyeskyError(
+            "--detections-classes",
+            f"is for yolo, coco and supervision detections, not {opts.detections_format}",
+        )
     if opts.detections is not None:
         from eyesky.io.flight import frame_names_of
 
