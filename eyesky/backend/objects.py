@@ -339,7 +339,7 @@ class ObjectSmoother:
                     o.category,
                     np.array([qx, qy, max(qz, cfg.vertical_q)]),
                     float(radii_a[i]),
-                    cfg.birth_velocity_sigma * _birth_scale(o.category),
+                    cfg.birth_velocity_sigma * birth_scale(o.category),
                 )
                 self.segments[sid] = seg
                 self.current[o.id] = sid
@@ -488,7 +488,7 @@ _BIRTH_SCALE = {
 }
 
 
-def _birth_scale(category: Category) -> float:
+def birth_scale(category: Category) -> float:
     """Birth velocity sigma multipliers by class: vehicles may already be moving fast when
     first seen."""
     return _BIRTH_SCALE.get(category, 1.0)
