@@ -101,7 +101,7 @@ def batch_estimate(
         if not cfg.covariances:
             return None
         try:
-            return gtsam.Marginals(g, _subset(est, g))
+            return gtsam.Marginals(g, _subset(est, g.keyVector()))
         except RuntimeError as e:
             logger.warning("batch: no covariances (%s)", brief(e))
             return None
@@ -251,30 +251,24 @@ def _is_object_key(key: int) -> bool:
     return gtsam.Symbol(key).chr() in (ord("p"), ord("q"), ord("v"))
 
 
-def _subset(values: gtsam.Values, graph: gtsam.NonlinearFactorGraph) -> gtsam.Values:
-    """The values of ``graph``'s keys."""
-    out = gtsam.Values()
-    for k in graph.keyVector():
-        out.insert(k, _value(values, k))
+def _subset(values: gtsam.Values, keys: Iterable[int]) -> gtsam.Values:
+    """A copy of ``values`` holding only ``keys`` (whatever their types)."""
+    keep = set(keys)
+    out = gtsam.Values(values)
+    for k in out.keys():
+        if k not in keep:
+            out.erase(k)
     return out
-
-
-def _value(values: gtsam.Values, key: int):
-    c = gtsam.Symbol(key).chr()
-    if c in (ord("x"), ord("g"), ord("c")):
-        return values.atPose3(key)
-    if c == ord("b"):
-        return values.atDouble(key)
-    return values.atPoint3(key)  # p, q, v, e
 
 
 def _solve_one_way(
     graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterations: int
 ) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph, gtsam.NonlinearFactorGraph]:
-    """The batch solve with one-way objects: the camera and the ground from their own factors,
-    then the objects given them (held by tight priors; the objects' factors have no Jacobian
-    in them, which Levenberg–Marquardt's cost check would otherwise fight).  Returns the
-    estimate, the camera-and-ground graph and the objects' graph (for their marginals)."""
+    """The batch solve with one-way objects as graph states (``object_smoother: false``): the
+    camera and the ground from their own factors, then the objects given them (held by tight
+    priors; the objects' factors have no Jacobian in them, which Levenberg–Marquardt's cost
+    check would otherwise fight).  Returns the estimate, the camera-and-ground graph and the
+    objects' graph (for their marginals)."""
     given = gtsam.NonlinearFactorGraph()
     objects = gtsam.NonlinearFactorGraph()
     for i in range(graph.size()):
@@ -282,25 +276,22 @@ def _solve_one_way(
         if f is None:
             continue
         (objects if any(_is_object_key(k) for k in f.keys()) else given).push_back(f)
-    est = _solve_batch(given, _subset(values, given), max_iterations)
-    held = gtsam.Values()
-    for k in objects.keyVector():
-        if _is_object_key(k):
-            held.insert(k, _value(values, k))
-        elif not held.exists(k):
-            v = _value(est, k) if est.exists(k) else _value(values, k)
-            held.insert(k, v)
-            n = 6 if gtsam.Symbol(k).chr() in (ord("x"), ord("g"), ord("c")) else 1
-            prior = gtsam.noiseModel.Isotropic.Sigma(n, 1e-6)
-            if n == 6:
-                objects.push_back(gtsam.PriorFactorPose3(k, v, prior))
-            else:
-                objects.push_back(gtsam.PriorFactorDouble(k, v, prior))
+    est = _solve_batch(given, _subset(values, given.keyVector()), max_iterations)
+    object_keys = [k for k in objects.keyVector() if _is_object_key(k)]
+    held_keys = {k for k in objects.keyVector() if not _is_object_key(k)}
+    held = _subset(values, object_keys)
+    held.insert(_subset(est, held_keys))
+    held.insert(_subset(values, held_keys - set(est.keys())))
+    dims = held.dims()
+    for k in held_keys:  # the camera and the ground held where they were solved
+        prior = gtsam.noiseModel.Isotropic.Sigma(dims[k], 1e-6)
+        if dims[k] == 6:
+            objects.push_back(gtsam.PriorFactorPose3(k, held.atPose3(k), prior))
+        else:
+            objects.push_back(gtsam.PriorFactorDouble(k, held.atDouble(k), prior))
     if objects.size():
         solved = _solve_batch(objects, held, max_iterations)
-        for k in solved.keys():
-            if _is_object_key(k):
-                est.insert(k, _value(solved, k))
+        est.insert(_subset(solved, object_keys))
     return est, given, objects
 
 

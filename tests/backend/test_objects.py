@@ -10,7 +10,7 @@ import gtsam
 import numpy as np
 
 from eyesky import factors
-from eyesky.backend.estimator import Estimator
+from eyesky.backend.estimator import Estimator, batch_estimate
 from eyesky.backend.objects import filter_step, smooth
 from eyesky.config import EstimatorConfig
 
@@ -168,3 +168,20 @@ def test_a_filter_step_is_the_one_step_posterior(rng):
     xs, P_first, _ = smooth(x0, P0, dt[:, None], z[:, None], R[:, None], seen[:, None], q)
     np.testing.assert_allclose(x, xs[:, 0], atol=1e-9)
     np.testing.assert_allclose(P, P_first, rtol=1e-7, atol=1e-10)
+
+
+def test_batch_smoother_matches_the_objects_in_the_graph(rng):
+    """Offline, the tracks smoothed given the batch camera and ground agree with the objects
+    solved as graph states given them (the two-stage solve), to centimetres."""
+    meas, truth = world(rng, frames=60, objects=5, px_noise=1.0, accel_psd=0.3, gps_noise=0.5)
+    outs = {}
+    for on in (True, False):
+        cfg = dataclasses.replace(EstimatorConfig(), object_smoother=on)
+        outs[on] = batch_estimate(CAMERA, meas, cfg)
+    dp = [
+        np.linalg.norm(oa.world_p - ob.world_p)
+        for fa, fb in zip(outs[True], outs[False], strict=True)
+        for oa, ob in zip(fa.objects, fb.objects, strict=True)
+        if np.isfinite(oa.world_p).all() and np.isfinite(ob.world_p).all()
+    ]
+    assert len(dp) > 200 and np.median(dp) < 0.02
