@@ -60,7 +60,12 @@ from .ground_frame import (
 from .motion import Q_DEFAULTS, make_motion_factor, process_covariance, q_for
 from .plane import make_plane_factor
 from .point_on_plane import make_linear_point_on_plane_factor, make_point_on_plane_factor
-from .standing_footpoint import hit_sensitivity, make_standing_footpoint_factor, observed_points
+from .standing_footpoint import (
+    hit_sensitivities,
+    hit_sensitivity,
+    make_standing_footpoint_factor,
+    observed_points,
+)
 from .vo import make_vo_factor
 
 __all__ = [
@@ -85,6 +90,7 @@ __all__ = [
     "make_biased_gps_factor",
     "make_gps_bias_prior",
     "make_gps_bias_step",
+    "hit_sensitivities",
     "hit_sensitivity",
     "make_footpoint_factor",
     "make_gps_factor",

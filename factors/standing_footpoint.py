@@ -42,7 +42,13 @@ from numpy.typing import ArrayLike
 from . import extent_footpoint
 from ._geometry import Array
 
-__all__ = ["hit_sensitivity", "make_standing_footpoint_factor", "observed_points", "residual"]
+__all__ = [
+    "hit_sensitivities",
+    "hit_sensitivity",
+    "make_standing_footpoint_factor",
+    "observed_points",
+    "residual",
+]
 
 _ZERO6 = np.zeros((3, 6))
 
@@ -214,3 +220,42 @@ def observed_points(
     p[~ok] = np.nan
     J[~ok] = np.nan
     return p, J, ok
+
+
+def hit_sensitivities(
+    world_T_cam: gtsam.Pose3, ground_R: ArrayLike, ground_o: ArrayLike, cam_rays: ArrayLike
+) -> tuple[Array, Array, Array]:
+    """:func:`hit_sensitivity` for ``M`` rays of one camera at once: ground frames'
+    rotations ``ground_R`` (M, 3, 3) and origins ``ground_o`` (M, 3), rays (M, 3).  Returns
+    ``J_cam`` (M, 3, 6), ``J_ground`` (M, 3, 6) and ``ok`` (M,) (False where the ray misses
+    its plane; those rows are zero)."""
+    Rg = np.asarray(ground_R, dtype=float).reshape(-1, 3, 3)
+    o = np.asarray(ground_o, dtype=float).reshape(-1, 3)
+    r = np.asarray(cam_rays, dtype=float).reshape(-1, 3)
+    r = r / np.linalg.norm(r, axis=1, keepdims=True)
+    R = np.asarray(world_T_cam.rotation().matrix(), dtype=float)
+    c = np.asarray(world_T_cam.translation(), dtype=float)
+    M = len(r)
+    n = Rg[:, :, 2]
+    d = r @ R.T
+    nd = np.einsum("mi,mi->m", n, d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.einsum("mi,mi->m", n, o - c) / nd
+    ok = (np.abs(nd) >= 1e-9) & (s > 0.0) & np.isfinite(s)
+    nd_ = np.where(ok, nd, 1.0)
+    s_ = np.where(ok, s, 0.0)
+    p = c + s_[:, None] * d
+    A = np.eye(3)[None] - d[:, :, None] * n[:, None, :] / nd_[:, None, None]
+    AR = A @ R
+    r_hat = np.zeros((M, 3, 3))
+    r_hat[:, 0, 1], r_hat[:, 0, 2] = -r[:, 2], r[:, 1]
+    r_hat[:, 1, 0], r_hat[:, 1, 2] = r[:, 2], -r[:, 0]
+    r_hat[:, 2, 0], r_hat[:, 2, 1] = -r[:, 1], r[:, 0]
+    J_cam = np.concatenate([-s_[:, None, None] * AR @ r_hat, AR], axis=2)
+    ez_hat = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    J_rot = -(d[:, :, None] * (o - p)[:, None, :]) @ Rg @ ez_hat / nd_[:, None, None]
+    J_tr = (d[:, :, None] * n[:, None, :]) @ Rg / nd_[:, None, None]
+    J_ground = np.concatenate([J_rot, J_tr], axis=2)
+    J_cam[~ok] = 0.0
+    J_ground[~ok] = 0.0
+    return J_cam, J_ground, ok

@@ -57,28 +57,48 @@ def smoothed_states(
     """The frame's boxes as object states.  One-way, each smoothed covariance (given the
     camera and the ground) adds theirs: ``Σ + J_c Σ_c J_cᵀ + J_g Σ_g J_gᵀ``, the Jacobians
     those of the box's ray meeting its ground plane
-    (:func:`eyesky.factors.standing_footpoint.hit_sensitivity`).  ``ground_cov_of`` None:
+    (:func:`eyesky.factors.standing_footpoint.hit_sensitivities`).  ``ground_cov_of`` None:
     covariances are off (none is given)."""
     cam = camera
     c = None if pose is None else np.asarray(pose.translation(), float)
+    covs: dict[int, Array | None] = {}
+    if ground_cov_of is not None and pose is not None:
+        # The camera's and each ground frame's share, for every box of the frame at once.
+        with_cov = [
+            (o, plane_of(o.region), ground_cov_of(G(o.region)))
+            for o in m.tracks
+            if o.id in smoothed
+        ]
+        with_cov = [(o, W, g) for o, W, g in with_cov if W is not None]
+        if with_cov:
+            rays = np.array(
+                [
+                    [(o.uv[0] - cam.cx) / cam.fx, (o.uv[1] - cam.cy) / cam.fy, 1.0]
+                    for o, _, _ in with_cov
+                ]
+            )
+            Jc, Jg, hit = factors.hit_sensitivities(
+                pose,
+                [np.asarray(W.rotation().matrix(), float) for _, W, _ in with_cov],
+                [np.asarray(W.translation(), float) for _, W, _ in with_cov],
+                rays,
+            )
+            cam_part = Jc @ cam_cov @ np.transpose(Jc, (0, 2, 1)) if cam_cov is not None else None
+            for i, (o, _, g_cov) in enumerate(with_cov):
+                if cam_part is None or g_cov is None:
+                    covs[o.id] = None  # without the camera's or the ground's share it would lie
+                    continue
+                cov = smoothed[o.id].covariance.copy()
+                if hit[i]:
+                    cov += cam_part[i] + Jg[i] @ g_cov @ Jg[i].T
+                covs[o.id] = cov
     out = []
     for o in m.tracks:
         s = smoothed.get(o.id)
         if s is None:
             p, v, cov = np.full(3, np.nan), np.full(3, np.nan), None
         else:
-            p, v, cov = s.world_p, s.velocity, None
-            Gr = plane_of(o.region)
-            if ground_cov_of is not None and pose is not None and Gr is not None:
-                cov = s.covariance.copy()
-                ray = np.array([(o.uv[0] - cam.cx) / cam.fx, (o.uv[1] - cam.cy) / cam.fy, 1.0])
-                hit = factors.hit_sensitivity(pose, Gr, ray)
-                g_cov = ground_cov_of(G(o.region))
-                if cam_cov is None or g_cov is None:
-                    cov = None  # without the camera's or the ground's share it would lie
-                elif hit is not None:
-                    _, Jc, Jg = hit
-                    cov += Jc @ cam_cov @ Jc.T + Jg @ g_cov @ Jg.T
+            p, v, cov = s.world_p, s.velocity, covs.get(o.id)
         rng = float(np.linalg.norm(p - c)) if c is not None and np.all(np.isfinite(p)) else math.nan
         out.append(ObjectState(o.id, o.category, p, cov, v, rng, o.ltwh, o.score))
     return tuple(out)

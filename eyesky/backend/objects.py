@@ -424,15 +424,20 @@ class ObjectSmoother:
         )
         ok &= have
         B = len(segs)
+        length = np.array([len(w) for w in window])
+        bi = np.array([b for b, _, _ in flat])
+        ji = np.array([j for _, j, _ in flat])
+        times = np.zeros((B, N))
+        times[bi, ji] = [ob.time for _, _, ob in flat]
+        real = np.arange(N)[None, :] < length[:, None]
         dt = np.ones((B, N))  # (padding steps: any dt, they are not linked)
+        dt[:, 1:] = np.where(real[:, 1:], times[:, 1:] - times[:, :-1], 1.0)
         z = np.zeros((B, N, 3))
         R = np.tile(np.eye(3), (B, N, 1, 1))
         seen = np.zeros((B, N), bool)
-        for i, (b, j, ob) in enumerate(flat):
-            if ok[i]:
-                z[b, j], R[b, j], seen[b, j] = p[i], cov[i], True
-            if j > 0:
-                dt[b, j] = ob.time - window[b][j - 1].time
+        z[bi[ok], ji[ok]] = p[ok]
+        R[bi[ok], ji[ok]] = cov[ok]
+        seen[bi[ok], ji[ok]] = True
         x0 = np.empty((B, 6))
         P0 = np.empty((B, 6, 6))
         for b, seg in enumerate(segs):
@@ -441,7 +446,6 @@ class ObjectSmoother:
                 seg, seg.prior, first.time, z[b, 0] if seen[b, 0] else None
             )
         q = np.array([seg.q for seg in segs])
-        length = np.array([len(w) for w in window])
         xs, P_first, w = smooth(x0, P0, dt, z, R, seen, q, length, self.cfg.footpoint_robust_k)
         # Each segment's filtered state at this keyframe (its footpoint weighted as in the
         # smoothed solution): the prior its later observations are smoothed from.

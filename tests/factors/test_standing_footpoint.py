@@ -152,3 +152,23 @@ def test_observed_points_are_the_residuals_root_with_its_jacobian(rng):
         K.fy(),
     )
     assert not up[2][0]  # a camera looking at the horizon: the ray never meets the ground
+
+
+def test_hit_sensitivities_are_hit_sensitivity_for_many_rays(rng):
+    T = TILTED.compose(gtsam.Pose3(gtsam.Rot3(np.diag([1.0, -1.0, -1.0])), np.array([0, 0, 20.0])))
+    Ws = [
+        gtsam.Pose3(gtsam.Rot3.RzRyRx(*rng.uniform(-0.2, 0.2, 3)), rng.uniform(-3, 3, 3))
+        for _ in range(12)
+    ]
+    rays = np.c_[rng.uniform(-0.8, 0.8, (12, 2)), np.ones(12)]
+    rays[3] = [0.0, 0.0, -1.0]  # looking away from the ground: no hit
+    Jc, Jg, ok = standing_footpoint.hit_sensitivities(
+        T, [W.rotation().matrix() for W in Ws], [W.translation() for W in Ws], rays
+    )
+    for i, W in enumerate(Ws):
+        one = standing_footpoint.hit_sensitivity(T, W, rays[i])
+        assert ok[i] == (one is not None)
+        if one is not None:
+            np.testing.assert_allclose(Jc[i], one[1], atol=1e-9)
+            np.testing.assert_allclose(Jg[i], one[2], atol=1e-9)
+    assert not ok[3]
