@@ -2,7 +2,7 @@
 
     .venv/bin/python -m benchmarks.backend [--scenes campus grass basketball] [--seeds 0 1]
                                            [--frames 300] [--work DIR]
-                                           [--ablation yaw|model|smoother] [--no-crb] [--no-offline]
+                                           [--ablation yaw|model|smoother|default] [--no-crb] [--no-offline]
 
 Per scene and seed: simulate; run the flat-ground pipeline on the TNT tracks (``Det+Trk+Flat``,
 which also records the measurements; not the paper's ``Det+Flat_Ground_Asmp``, which is on raw
@@ -148,6 +148,23 @@ def _cells(r: LocalizationResult, relative: bool = False) -> list[str]:
     ]
 
 
+def cover95(frames: list[FrameEstimate], r: LocalizationResult, gt: Boxes) -> float:
+    """The share of matched estimates with a covariance whose true (east, north) lies inside
+    their 95 % horizontal ellipse (full 2x2 covariance; χ²₂(0.95) = 5.991).  ``r`` scored
+    ``estimates_to_boxes(frames)``, whose rows are the frames' objects in order."""
+    covs = [o.covariance for f in frames for o in f.objects]
+    est = np.array([o.world_p for f in frames for o in f.objects]).reshape(-1, 3)
+    inside = n = 0
+    for g, p in zip(r.gt_index, r.pred_index, strict=True):
+        c = covs[p]
+        if c is None or not np.all(np.isfinite(est[p])):
+            continue
+        d = est[p, :2] - gt.world[g, :2]
+        n += 1
+        inside += float(d @ np.linalg.solve(c[:2, :2], d)) <= 5.991464547107979
+    return inside / n if n else math.nan
+
+
 ABLATIONS = {
     "yaw": {
         "old": {"yaw_bias": False, "gps_velocity": False},
@@ -158,6 +175,8 @@ ABLATIONS = {
         "old": {"object_coupling": "joint", "gps_bias": False},
         "new": {},
     },
+    # The defaults alone, with the same per-variant table (coverage, yaw bias, timing).
+    "default": {"default": {}},
     # One-way objects as states in the iSAM2 window against the per-track smoother.
     "smoother": {
         "old": {"object_smoother": False},
@@ -256,6 +275,10 @@ def run_one(
         bt, bv = np.asarray(est.stats.yaw_bias_t), np.asarray(est.stats.yaw_bias)
         at10 = bv[np.searchsorted(bt, min(10.0, bt[-1]))] if len(bt) else math.nan
         ablation[name] = {
+            "cover95": cover95(online, on, gt),
+            "off_cover95": cover95(offline, rows[f"Joint offline{tag}"], gt)
+            if offline
+            else math.nan,
             "rel": on.relative.overall.mean,
             "abs": on.absolute.overall.mean,
             "off_rel": rows[f"Joint offline{tag}"].relative.overall.mean if offline else math.nan,
@@ -379,7 +402,8 @@ def main(argv: list[str] | None = None) -> None:
 _ABLATION_HEADER = (
     "| variant | online rel [m] | online abs [m] | offline rel [m] | offline abs [m] | "
     "cam yaw err online [°] | offline [°] | |bias err| 10 s [°] | end [°] | "
-    "update median / p99 [ms] |\n|---|---|---|---|---|---|---|---|---|---|"
+    "update median / p99 [ms] | 95 % ellipse coverage online / offline |\n"
+    "|---|---|---|---|---|---|---|---|---|---|---|"
 )
 
 
@@ -388,7 +412,7 @@ def _ablation_row(name: str, a: dict[str, float], worst: float | None = None) ->
     return (
         f"| {name} | {a['rel']:.3f} | {a['abs']:.3f} | {a['off_rel']:.3f} | {a['off_abs']:.3f} | "
         f"{a['yaw']:.2f} | {a['yaw_off']:.2f} | {b10} | {a['bias_err_end']:.2f} | "
-        f"{a['median_ms']:.1f} / {a['p99_ms']:.1f} |"
+        f"{a['median_ms']:.1f} / {a['p99_ms']:.1f} | {a['cover95']:.2f} / {a['off_cover95']:.2f} |"
     )
 
 
