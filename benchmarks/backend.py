@@ -2,7 +2,8 @@
 
     .venv/bin/python -m benchmarks.backend [--scenes campus grass basketball] [--seeds 0 1]
                                            [--frames 300] [--work DIR]
-                                           [--ablation yaw|model|smoother|default] [--no-crb] [--no-offline]
+                                           [--ablation yaw|model|smoother|default]
+                                           [--no-crb] [--no-offline]
 
 Per scene and seed: simulate; run the flat-ground pipeline on the TNT tracks (``Det+Trk+Flat``,
 which also records the measurements; not the paper's ``Det+Flat_Ground_Asmp``, which is on raw
