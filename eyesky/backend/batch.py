@@ -5,7 +5,7 @@ that camera and ground, as online."""
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import gtsam
@@ -23,6 +23,7 @@ from eyesky.records import (
     Camera,
     FrameEstimate,
     FrameMeasurements,
+    ObjectState,
 )
 
 logger = logging.getLogger(__name__)
@@ -77,6 +78,60 @@ def batch_graph(
     return BatchGraph(graph, values, dict(builder.state_of), frozenset(builder.regions))
 
 
+class _Marginals:
+    """Marginal covariances of a solved graph, or None (counted in ``missing``) where gtsam
+    cannot give one: a user gets every estimate, and a covariance only where the system gives
+    one.  ``on`` False (covariances off): None for every key."""
+
+    def __init__(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, on: bool) -> None:
+        self.missing = 0
+        self._values = values
+        self._marginals = None
+        if on:
+            try:
+                self._marginals = gtsam.Marginals(graph, _subset(values, graph.keyVector()))
+            except RuntimeError as e:
+                logger.warning("batch: no covariances (%s)", brief(e))
+
+    def __call__(self, key: int) -> Array | None:
+        if self._marginals is None or not self._values.exists(key):
+            return None
+        try:
+            return np.asarray(self._marginals.marginalCovariance(key), float)
+        except (RuntimeError, IndexError):
+            self.missing += 1
+            return None
+
+
+def _frame_estimates(
+    frames: list[FrameMeasurements],
+    cfg: EstimatorConfig,
+    builder: GraphBuilder,
+    est: gtsam.Values,
+    objects_at: Callable[[FrameMeasurements, gtsam.Pose3 | None], tuple[ObjectState, ...]],
+) -> list[FrameEstimate]:
+    """Every frame's estimate from the batch solution ``est``: keyframes with their objects
+    (``objects_at``), the frames between interpolated."""
+    ground = tuple(
+        ground_plane_of(r, est.atPose3(G(r)), None)
+        for r in sorted(builder.regions)
+        if est.exists(G(r))
+    )
+    yaw_bias = factors.yaw_bias_of(est.atPose3(C())) if est.exists(C()) else None
+    key_frames = {m.frame for m in keyframes_of(frames, cfg)}
+    emitter = Emitter()
+    out = []
+    for m in frames:
+        if m.frame not in key_frames:
+            emitter.between.append(m)
+            continue
+        pose = est.atPose3(X(m.frame)) if est.exists(X(m.frame)) else None
+        objects = objects_at(m, pose)
+        pose_m = None if pose is None else pose_matrix(pose)
+        out.extend(emitter.key(FrameEstimate(m.frame, m.time, pose_m, objects, ground, yaw_bias)))
+    return out + emitter.flush()
+
+
 def batch_estimate(
     camera: Camera,
     frames: Iterable[FrameMeasurements],
@@ -95,76 +150,20 @@ def batch_estimate(
     else:
         est = _solve_batch(graph, values, max_iterations)
         given_graph = object_graph = graph
-    missing = 0
+    objects = _Marginals(object_graph, est, cfg.covariances)
+    given = _Marginals(given_graph, est, cfg.covariances) if one_way else None
 
-    def marginals_of(g: gtsam.NonlinearFactorGraph) -> gtsam.Marginals | None:
-        if not cfg.covariances:
-            return None
-        try:
-            return gtsam.Marginals(g, _subset(est, g.keyVector()))
-        except RuntimeError as e:
-            logger.warning("batch: no covariances (%s)", brief(e))
-            return None
+    def objects_at(m: FrameMeasurements, pose: gtsam.Pose3 | None) -> tuple[ObjectState, ...]:
+        cov_of: Callable[[int], Array | None] = objects
+        if given is not None and pose is not None:
+            cov_of = with_given_covariance(m, builder, objects, pose, given(X(m.frame)), given, est)
+        return object_states(m, builder, est, pose, cov_of)
 
-    objects = marginals_of(object_graph)
-    given = marginals_of(given_graph) if one_way else None
-
-    def marginal(marginals: gtsam.Marginals | None, key: int) -> Array | None:
-        """The marginal of ``key``, or None (counted) where it cannot be computed: a user
-        gets every estimate, and a covariance only where the system gives one."""
-        nonlocal missing
-        if marginals is None:
-            return None
-        try:
-            return np.asarray(marginals.marginalCovariance(key), float)
-        except (RuntimeError, IndexError):
-            missing += 1
-            return None
-
-    def cov(key: int) -> Array | None:
-        return marginal(objects, key)
-
-    key_frames = {m.frame for m in keyframes_of(frames, cfg)}
-    emitter = Emitter()
-    out = []
-    for m in frames:
-        if m.frame not in key_frames:
-            emitter.between.append(m)
-            continue
-        pose = est.atPose3(X(m.frame)) if est.exists(X(m.frame)) else None
-        ground = tuple(
-            ground_plane_of(r, est.atPose3(G(r)), None)
-            for r in sorted(builder.regions)
-            if est.exists(G(r))
-        )
-        fe = FrameEstimate(
-            m.frame,
-            m.time,
-            None if pose is None else pose_matrix(pose),
-            object_states(
-                m,
-                builder,
-                est,
-                pose,
-                cov
-                if given is None or pose is None
-                else with_given_covariance(
-                    m,
-                    builder,
-                    cov,
-                    pose,
-                    marginal(given, X(m.frame)),
-                    lambda k: marginal(given, k),
-                    est,
-                ),
-            ),
-            ground,
-            factors.yaw_bias_of(est.atPose3(C())) if est.exists(C()) else None,
-        )
-        out.extend(emitter.key(fe))
+    out = _frame_estimates(frames, cfg, builder, est, objects_at)
+    missing = objects.missing + (given.missing if given is not None else 0)
     if missing:
-        logger.warning("batch: %d object marginals could not be computed (no sigma there)", missing)
-    return out + emitter.flush()
+        logger.warning("batch: %d marginals could not be computed (no sigma there)", missing)
+    return out
 
 
 def _batch_smoothed(
@@ -175,33 +174,10 @@ def _batch_smoothed(
     (:class:`~eyesky.backend.objects.ObjectSmoother`, each state over ``lag_s`` of its
     future, as online: what changes offline is the camera and the ground under it)."""
     builder, graph, values = build_batch_graph(camera, frames, cfg, smooth_objects=True)
-    objects = builder.objects
-    assert objects is not None
+    smoother = builder.objects
+    assert smoother is not None
     est = _solve_batch(graph, values, max_iterations)
-    marginals = None
-    if cfg.covariances:
-        try:
-            marginals = gtsam.Marginals(graph, est)
-        except RuntimeError as e:
-            logger.warning("batch: no covariances (%s)", brief(e))
-    missing = 0
-
-    def marginal(key: int) -> Array | None:
-        nonlocal missing
-        if marginals is None or not est.exists(key):
-            return None
-        try:
-            return np.asarray(marginals.marginalCovariance(key), float)
-        except (RuntimeError, IndexError):
-            missing += 1
-            return None
-
-    def pose_of(k: int) -> gtsam.Pose3 | None:
-        return est.atPose3(X(k)) if est.exists(X(k)) else None
-
-    def plane_of(r: int) -> gtsam.Pose3 | None:
-        return est.atPose3(G(r)) if est.exists(G(r)) else None
-
+    marginal = _Marginals(graph, est, cfg.covariances)
     ground_covs: dict[int, Array | None] = {}
 
     def ground_cov_of(key: int) -> Array | None:
@@ -209,42 +185,24 @@ def _batch_smoothed(
             ground_covs[key] = marginal(key)
         return ground_covs[key]
 
-    ground = tuple(
-        ground_plane_of(r, est.atPose3(G(r)), None)
-        for r in sorted(builder.regions)
-        if est.exists(G(r))
-    )
-    yaw_bias = factors.yaw_bias_of(est.atPose3(C())) if est.exists(C()) else None
-    key_frames = {m.frame for m in keyframes_of(frames, cfg)}
-    emitter = Emitter()
-    out = []
-    for m in frames:
-        if m.frame not in key_frames:
-            emitter.between.append(m)
-            continue
-        pose = pose_of(m.frame)
-        smoothed = objects.finalise(m.frame, pose_of, plane_of, horizon_s=cfg.lag_s)
-        states = smoothed_states(
-            m,
-            smoothed,
-            pose,
-            camera,
-            plane_of,
-            marginal(X(m.frame)) if m.tracks else None,
-            ground_cov_of if cfg.covariances else None,
+    def pose_of(k: int) -> gtsam.Pose3 | None:
+        return est.atPose3(X(k)) if est.exists(X(k)) else None
+
+    def plane_of(r: int) -> gtsam.Pose3 | None:
+        return est.atPose3(G(r)) if est.exists(G(r)) else None
+
+    def objects_at(m: FrameMeasurements, pose: gtsam.Pose3 | None) -> tuple[ObjectState, ...]:
+        smoothed = smoother.finalise(m.frame, pose_of, plane_of, horizon_s=cfg.lag_s)
+        cam_cov = marginal(X(m.frame)) if m.tracks else None
+        covs = ground_cov_of if cfg.covariances else None
+        return smoothed_states(m, smoothed, pose, camera, plane_of, cam_cov, covs)
+
+    out = _frame_estimates(frames, cfg, builder, est, objects_at)
+    if marginal.missing:
+        logger.warning(
+            "batch: %d marginals could not be computed (no sigma there)", marginal.missing
         )
-        fe = FrameEstimate(
-            m.frame,
-            m.time,
-            None if pose is None else pose_matrix(pose),
-            states,
-            ground,
-            yaw_bias,
-        )
-        out.extend(emitter.key(fe))
-    if missing:
-        logger.warning("batch: %d marginals could not be computed (no sigma there)", missing)
-    return out + emitter.flush()
+    return out
 
 
 def _is_object_key(key: int) -> bool:
