@@ -84,6 +84,32 @@ def _band_index(N: int) -> tuple[Array, Array, Array, Array, Array, Array, Array
     return d_rows, d_cols, a, b, l_rows, l_cols, a2, b2
 
 
+def _solve_banded_chains(ab: Array, rhs: Array) -> list[Array | None]:
+    """Solve ``C`` independent banded SPD systems (``ab`` (C, kd + 1, n) in LAPACK's lower band
+    storage, ``rhs`` (C, n, k)) in one LAPACK call: laid end to end they are one banded system
+    (each chain's band holds zeros past its end, so the chains stay uncoupled).  A chain that
+    is not positive definite makes the joint solve fail: then each is solved alone, and that
+    one gets None."""
+    C, kd1, n = ab.shape
+    try:
+        sol = scipy.linalg.solveh_banded(
+            ab.transpose(1, 0, 2).reshape(kd1, C * n),
+            rhs.reshape(C * n, -1),
+            lower=True,
+            check_finite=False,
+        )
+        return list(sol.reshape(C, n, -1))
+    except np.linalg.LinAlgError:
+        pass
+    out: list[Array | None] = []
+    for i in range(C):
+        try:
+            out.append(scipy.linalg.solveh_banded(ab[i], rhs[i], lower=True, check_finite=False))
+        except np.linalg.LinAlgError:  # not positive definite: no estimate for this chain
+            out.append(None)
+    return out
+
+
 def smooth(
     x0: Array,
     P0: Array,
@@ -143,8 +169,6 @@ def smooth(
     todo = np.arange(B)
     xs = np.full((B, N, 6), np.nan)
     P_first = np.full((B, 6, 6), np.nan)
-    rhs_cov = np.zeros((6 * N, 6))
-    rhs_cov[:6] = np.eye(6)
     for it in range(max(1, passes if robust_k is not None else 1)):
         Dm = D[todo].copy()
         Dm[:, :, :3, :3] += w[todo, :, None, None] * W[todo]
@@ -154,16 +178,13 @@ def smooth(
         ab[:, d_rows, d_cols] = Dm[:, :, a, b]
         if N > 1:
             ab[:, l_rows, l_cols] = L[todo][:, :, a2, b2]
-        for i, bb in enumerate(todo):
-            rhs = np.concatenate([em[i].reshape(-1, 1), rhs_cov], axis=1)
-            try:
-                sol = scipy.linalg.solveh_banded(
-                    ab[i], rhs, lower=True, overwrite_ab=True, check_finite=False
-                )
-            except np.linalg.LinAlgError:  # not positive definite: no estimate for this chain
-                continue
-            xs[bb] = sol[:, 0].reshape(N, 6)
-            P_first[bb] = sol[:6, 1:]
+        rhs = np.zeros((len(todo), 6 * N, 7))
+        rhs[:, :, 0] = em.reshape(len(todo), -1)
+        rhs[:, :6, 1:] = np.eye(6)
+        for i, sol in zip(todo, _solve_banded_chains(ab, rhs), strict=True):
+            if sol is not None:
+                xs[i] = sol[:, 0].reshape(N, 6)
+                P_first[i] = sol[:6, 1:]
         xs[~real] = np.nan
         if robust_k is None or it == passes - 1:
             break

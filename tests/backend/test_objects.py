@@ -185,3 +185,21 @@ def test_batch_smoother_matches_the_objects_in_the_graph(rng):
         if np.isfinite(oa.world_p).all() and np.isfinite(ob.world_p).all()
     ]
     assert len(dp) > 200 and np.median(dp) < 0.02
+
+
+def test_a_chain_that_is_not_positive_definite_spoils_no_other(rng):
+    """The chains are solved as one banded system; one that cannot be (a prior that is not
+    positive definite) gets no estimate, and the others the same as alone."""
+    t, z, R, q = _chain(rng, 6)
+    B, N = 3, 6
+    dt = np.tile(np.r_[0.0, np.diff(t)], (B, 1))
+    zs, Rs, seen = np.tile(z, (B, 1, 1)), np.tile(R, (B, 1, 1, 1)), np.ones((B, N), bool)
+    x0 = np.tile(np.r_[z[0], np.zeros(3)], (B, 1))
+    P0 = np.tile(np.diag([1e6] * 3 + [9.0] * 3), (B, 1, 1))
+    P0[1] = -1e-4 * np.eye(6)  # not a covariance (its information outweighs the data)
+    xs, P_first, _ = smooth(x0, P0, dt, zs, Rs, seen, np.tile(q, (B, 1)))
+    alone, P_alone, _ = smooth(x0[:1], P0[:1], dt[:1], zs[:1], Rs[:1], seen[:1], q[None])
+    assert np.all(np.isnan(xs[1]))
+    for b in (0, 2):
+        np.testing.assert_allclose(xs[b], alone[0], atol=1e-9)
+        np.testing.assert_allclose(P_first[b], P_alone[0], atol=1e-12)
