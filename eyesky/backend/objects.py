@@ -84,30 +84,47 @@ def _band_index(N: int) -> tuple[Array, Array, Array, Array, Array, Array, Array
     return d_rows, d_cols, a, b, l_rows, l_cols, a2, b2
 
 
-def _solve_banded_chains(ab: Array, rhs: Array) -> list[Array | None]:
-    """Solve ``C`` independent banded SPD systems (``ab`` (C, kd + 1, n) in LAPACK's lower band
-    storage, ``rhs`` (C, n, k)) in one LAPACK call: laid end to end they are one banded system
-    (each chain's band holds zeros past its end, so the chains stay uncoupled).  A chain that
-    is not positive definite makes the joint solve fail: then each is solved alone, and that
-    one gets None."""
+def _solve_chains(ab: Array, rhs: Array) -> tuple[Array, Array, Array]:
+    """Solve ``C`` independent banded SPD systems at once: ``ab`` (C, kd + 1, n) in LAPACK's
+    lower band storage, ``rhs`` (C, n).  Returns the solutions (C, n), the inverse's last
+    6 x 6 diagonal block of each (C, 6, 6), and which were positive definite (C,) (the rest
+    NaN).
+
+    Laid end to end the chains are one banded system (each band holds zeros past its chain's
+    end, so they stay uncoupled): one Cholesky factorisation for all.  With ``A = L Lᵀ`` the
+    inverse's last diagonal block is ``(L_nn L_nnᵀ)⁻¹``, ``L_nn`` the factor's last diagonal
+    block (``L⁻¹`` is lower triangular), so a marginal costs no extra solve when its state is
+    ordered last.  A chain that is not positive definite makes the joint factorisation fail:
+    then each is factorised alone."""
     C, kd1, n = ab.shape
+    x = np.full((C, n), np.nan)
+    factor = np.zeros((C, kd1, n))
+    ok = np.ones(C, bool)
     try:
-        sol = scipy.linalg.solveh_banded(
-            ab.transpose(1, 0, 2).reshape(kd1, C * n),
-            rhs.reshape(C * n, -1),
-            lower=True,
-            check_finite=False,
+        cb = scipy.linalg.cholesky_banded(
+            ab.transpose(1, 0, 2).reshape(kd1, C * n), lower=True, check_finite=False
         )
-        return list(sol.reshape(C, n, -1))
+        x[:] = scipy.linalg.cho_solve_banded(
+            (cb, True), rhs.reshape(-1), check_finite=False
+        ).reshape(C, n)
+        factor[:] = cb.reshape(kd1, C, n).transpose(1, 0, 2)
     except np.linalg.LinAlgError:
-        pass
-    out: list[Array | None] = []
-    for i in range(C):
-        try:
-            out.append(scipy.linalg.solveh_banded(ab[i], rhs[i], lower=True, check_finite=False))
-        except np.linalg.LinAlgError:  # not positive definite: no estimate for this chain
-            out.append(None)
-    return out
+        for i in range(C):
+            try:
+                cb = scipy.linalg.cholesky_banded(ab[i], lower=True, check_finite=False)
+            except np.linalg.LinAlgError:  # not positive definite: no estimate for this chain
+                ok[i] = False
+                continue
+            x[i] = scipy.linalg.cho_solve_banded((cb, True), rhs[i], check_finite=False)
+            factor[i] = cb
+    a, b = np.tril_indices(6)
+    L_nn = np.zeros((C, 6, 6))
+    L_nn[:, a, b] = factor[:, a - b, n - 6 + b]
+    L_nn[~ok] = np.eye(6)
+    L_inv = np.linalg.inv(L_nn)
+    cov = np.transpose(L_inv, (0, 2, 1)) @ L_inv
+    cov[~ok] = np.nan
+    return x, cov, ok
 
 
 def smooth(
@@ -164,27 +181,33 @@ def smooth(
     W = np.zeros((B, N, 3, 3))
     W[seen] = np.linalg.inv(R[seen])
     Wz = np.einsum("bnij,bnj->bni", W, np.where(seen[..., None], z, 0.0))
+    # Each chain is solved in reverse (its first step last, so its marginal comes with the
+    # factor): the reversed matrix's diagonal blocks reversed, its sub-diagonal ones the
+    # transposed ones, reversed.
     d_rows, d_cols, a, b, l_rows, l_cols, a2, b2 = _band_index(N)
+    on_pos = (a < 3) & (b < 3)  # the band entries of the position block
+    D_band = np.ascontiguousarray(D[:, ::-1][:, :, a, b])
+    L_band = np.ascontiguousarray(np.transpose(L[:, ::-1], (0, 1, 3, 2))[:, :, a2, b2])
+    W_band = np.ascontiguousarray(W[:, ::-1][:, :, a[on_pos], b[on_pos]])
+    eta_r = np.ascontiguousarray(eta[:, ::-1])
+    Wz_r = np.ascontiguousarray(Wz[:, ::-1])
     w = np.ones((B, N))
     todo = np.arange(B)
     xs = np.full((B, N, 6), np.nan)
     P_first = np.full((B, 6, 6), np.nan)
     for it in range(max(1, passes if robust_k is not None else 1)):
-        Dm = D[todo].copy()
-        Dm[:, :, :3, :3] += w[todo, :, None, None] * W[todo]
-        em = eta[todo].copy()
-        em[:, :, :3] += w[todo, :, None] * Wz[todo]
+        w_r = w[todo, ::-1]
+        Dm = D_band[todo]
+        Dm[:, :, on_pos] += w_r[:, :, None] * W_band[todo]
+        em = eta_r[todo]
+        em[:, :, :3] += w_r[:, :, None] * Wz_r[todo]
         ab = np.zeros((len(todo), _KD + 1, 6 * N))
-        ab[:, d_rows, d_cols] = Dm[:, :, a, b]
+        ab[:, d_rows, d_cols] = Dm
         if N > 1:
-            ab[:, l_rows, l_cols] = L[todo][:, :, a2, b2]
-        rhs = np.zeros((len(todo), 6 * N, 7))
-        rhs[:, :, 0] = em.reshape(len(todo), -1)
-        rhs[:, :6, 1:] = np.eye(6)
-        for i, sol in zip(todo, _solve_banded_chains(ab, rhs), strict=True):
-            if sol is not None:
-                xs[i] = sol[:, 0].reshape(N, 6)
-                P_first[i] = sol[:6, 1:]
+            ab[:, l_rows, l_cols] = L_band[todo]
+        sol, cov, _ = _solve_chains(ab, em.reshape(len(todo), -1))
+        xs[todo] = sol.reshape(len(todo), N, 6)[:, ::-1]
+        P_first[todo] = cov
         xs[~real] = np.nan
         if robust_k is None or it == passes - 1:
             break
@@ -295,7 +318,10 @@ class ObjectSmoother:
             Jk = J[ok]
             A = np.transpose(Jk, (0, 2, 1)) @ info[ok] @ Jk
             with np.errstate(all="ignore"):
-                cov[ok] = np.linalg.pinv(A, hermitian=True)
+                try:  # J is full rank where the ray meets the plane
+                    cov[ok] = np.linalg.inv(A)
+                except np.linalg.LinAlgError:
+                    cov[ok] = np.linalg.pinv(A, hermitian=True)
             ok = ok & np.all(np.isfinite(cov), axis=(1, 2))
         return p, cov, ok
 
