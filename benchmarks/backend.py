@@ -2,7 +2,7 @@
 
     .venv/bin/python -m benchmarks.backend [--scenes campus grass basketball] [--seeds 0 1]
                                            [--frames 300] [--work DIR]
-                                           [--ablation yaw|model|smoother|default]
+                                           [--ablation yaw|model|smoother|default|noise]
                                            [--no-crb] [--no-offline]
 
 Per scene and seed: simulate; run the flat-ground pipeline on the TNT tracks (``Det+Trk+Flat``,
@@ -178,6 +178,13 @@ ABLATIONS = {
     },
     # The defaults alone, with the same per-variant table (coverage, yaw bias, timing).
     "default": {"default": {}},
+    # The defaults against the GPS offset's sigma set to the simulator's own (1.2 m east/north,
+    # 2 m up; the default 2.5 / 5 m is a consumer receiver's): is the model consistent when
+    # its noise is the truth's?  (A check of the model, not a default.)
+    "noise": {
+        "default": {},
+        "sim_gps_sigma": {"gps_sigma_horizontal": 1.2, "gps_sigma_vertical": 2.0},
+    },
     # One-way objects as states in the iSAM2 window against the per-track smoother.
     "smoother": {
         "old": {"object_smoother": False},
