@@ -138,6 +138,7 @@ def smooth(
     length: Array | None = None,
     robust_k: float | None = None,
     passes: int = 3,
+    w0: Array | None = None,
 ) -> tuple[Array, Array, Array]:
     """The exact posterior of ``B`` constant-velocity chains of up to ``N`` steps, at once.
 
@@ -146,7 +147,9 @@ def smooth(
     ``dt[b, j]`` (> 0) and measures the position ``z[b, j]`` (3,) ± ``R[b, j]`` (3, 3) where
     ``seen[b, j]``; ``q[b]`` (3,) is its white-acceleration PSD; only its first ``length[b]``
     steps are real (default all ``N``).  ``robust_k``: a Huber kernel on each measurement's
-    whitened residual, by up to ``passes`` reweighted solves.
+    whitened residual, by up to ``passes`` reweighted solves, the first with the weights
+    ``w0`` (B, N) if given (those of the last solve: the fixed point is the same, and is
+    usually there already).
 
     Solved in information form: the chain's normal equations are block-tridiagonal, so each
     is one banded Cholesky solve (LAPACK, half-bandwidth 11), the same answer as a Kalman
@@ -191,7 +194,7 @@ def smooth(
     W_band = np.ascontiguousarray(W[:, ::-1][:, :, a[on_pos], b[on_pos]])
     eta_r = np.ascontiguousarray(eta[:, ::-1])
     Wz_r = np.ascontiguousarray(Wz[:, ::-1])
-    w = np.ones((B, N))
+    w = np.ones((B, N)) if w0 is None or robust_k is None else np.where(seen, w0, 1.0)
     todo = np.arange(B)
     xs = np.full((B, N, 6), np.nan)
     P_first = np.full((B, 6, 6), np.nan)
@@ -231,6 +234,7 @@ class _Obs:
     region: int
     sigma: float  # footpoint noise [px]
     ray: Array  # (3,) the footpoint's ray in the optical frame, K⁻¹ [u, v, 1]
+    weight: float = 1.0  # its robust kernel's weight in the last solve
 
 
 @dataclass
@@ -493,7 +497,13 @@ class ObjectSmoother:
                 seg, seg.prior, first.time, z[b, 0] if seen[b, 0] else None
             )
         q = np.array([seg.q for seg in segs])
-        xs, P_first, w = smooth(x0, P0, dt, z, R, seen, q, length, self.cfg.footpoint_robust_k)
+        w0 = np.ones((B, N))
+        w0[bi, ji] = [ob.weight for _, _, ob in flat]
+        xs, P_first, w = smooth(
+            x0, P0, dt, z, R, seen, q, length, self.cfg.footpoint_robust_k, w0=w0
+        )
+        for b_, j_, ob in flat:
+            ob.weight = float(w[b_, j_])
         # Each segment's filtered state at this keyframe (its footpoint weighted as in the
         # smoothed solution): the prior its later observations are smoothed from.
         xf, Pf = filter_step(
