@@ -3,7 +3,7 @@
     .venv/bin/python -m benchmarks.backend [--scenes campus grass basketball] [--seeds 0 1]
                                            [--frames 300] [--work DIR]
                                            [--ablation yaw|model|smoother|default|noise]
-                                           [--no-crb] [--no-offline]
+                                           [--no-crb] [--no-offline] [--no-covariances]
 
 Per scene and seed: simulate; run the flat-ground pipeline on the TNT tracks (``Det+Trk+Flat``,
 which also records the measurements; not the paper's ``Det+Flat_Ground_Asmp``, which is on raw
@@ -333,11 +333,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--ablation", choices=sorted(ABLATIONS), default=None)
     ap.add_argument("--no-crb", action="store_true", help="skip the Cramér–Rao bound")
     ap.add_argument("--no-offline", action="store_true", help="skip the batch solve")
+    ap.add_argument(
+        "--no-covariances",
+        action="store_true",
+        help="estimate without marginal covariances (faster; no ellipse coverage)",
+    )
     args = ap.parse_args(argv)
     variants = ABLATIONS[args.ablation] if args.ablation else None
     pooled: dict[tuple[str, str], list[dict[str, float]]] = {}
     work = Path(args.work or tempfile.mkdtemp(prefix="eyesky-bench-"))
-    cfg = dataclasses.replace(EstimatorConfig(), covariances=False)
+    # Covariances on, as eyesky run has them (the speed target counts them).
+    cfg = dataclasses.replace(EstimatorConfig(), covariances=not args.no_covariances)
     print(f"# backend benchmark ({work})\n")
     for scene in args.scenes:
         for seed in args.seeds:
