@@ -87,6 +87,17 @@ class FrameChecks:
             self._vo_lost = False
         self._flags["vo_lost"].append(self._vo_lost)
 
+    def flags(self, start: int = 0) -> dict[str, tuple[bool, ...]]:
+        """Each kind's per-frame flags from the ``start``-th frame on (0-based), for a copy of
+        the checks kept in another process (:meth:`add_flags`; :mod:`eyesky.workers`)."""
+        return {kind: tuple(f[start:]) for kind, f in self._flags.items()}
+
+    def add_flags(self, flags: dict[str, tuple[bool, ...]]) -> None:
+        """Append flags made by another instance's :meth:`flags`: :meth:`faults` then holds
+        its frames too (the images are not needed)."""
+        for kind, f in flags.items():
+            self._flags[kind].extend(f)
+
     def faults(self, times: Array) -> list[SensorFault]:
         """The stretches of each kind, ``start_s``/``end_s`` the first and the last such
         frame's video time (``times``: (N,) [s] per frame, row k frame k + 1)."""

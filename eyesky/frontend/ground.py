@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 
@@ -92,6 +94,17 @@ class GroundEstimator:
         self._map_cells: dict[int, Array] = {}  # region -> the VO map points in it (world)
         self._world_planes: dict[int, tuple[Array, Array]] = {}  # region -> (up-normal, point)
         self.timing_s = 0.0  # cumulative seconds spent in depth and plane fitting
+
+    @property
+    def world_planes(self) -> Mapping[int, tuple[Array, Array]]:
+        """The latest plane fitted in each region, world ENU (up-normal, point) [m]: what
+        :meth:`regions` casts onto (read-only; each fit replaces the region's tuple)."""
+        return MappingProxyType(self._world_planes)
+
+    def set_world_planes(self, planes: Mapping[int, tuple[Array, Array]]) -> None:
+        """Take regions' planes fitted elsewhere (another process's estimator, whose frames
+        this one does not see): :meth:`regions` then casts as that one does."""
+        self._world_planes.update(planes)
 
     def regions(self, world_T_cam: Array, boxes: Boxes) -> np.ndarray:
         """Region id (N,) of each box: the cell its footpoint's ray meets the ground in (0

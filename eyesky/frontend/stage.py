@@ -9,6 +9,12 @@ The result, a :class:`FrameContext`, waits until the tracker has made the frame'
 :meth:`Frontend.measure` then turns it and the tracks into the frame's
 :class:`~eyesky.records.FrameMeasurements` for the localiser.
 
+With ``eyesky run --workers 2|3`` the frontend runs in a worker process (:mod:`eyesky.workers`)
+and the run's own :class:`Frontend` only measures: after each frame the worker's
+:meth:`Frontend.update` (what the frame changed that :meth:`Frontend.measure`, ``lost`` and
+:meth:`Frontend.faults` read) is :meth:`Frontend.apply`'d to it, so it measures as the one that
+tracked would at that frame.
+
 The VO's own world has ENU axes from the first attitude and its origin under the camera; it is
 moved onto the telemetry's ENU (by the GPS position where VO starts) so the ground cells
 (regions) are the world's.
@@ -39,7 +45,7 @@ from eyesky.records import (
     TrackObservation,
 )
 
-__all__ = ["FrameContext", "Frontend"]
+__all__ = ["FrameContext", "Frontend", "FrontendUpdate"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +64,18 @@ class FrameContext:
     ground: tuple[GroundObservation, ...] = ()
 
 
+@dataclass(frozen=True)
+class FrontendUpdate:
+    """What the frames since the last :meth:`Frontend.update` changed in the state a measuring
+    copy reads: ``lost`` (the VO's lost frames so far), ``flags`` (the frames' check flags,
+    :meth:`~eyesky.frontend.frame_checks.FrameChecks.flags`) and ``planes`` (the regions whose
+    world plane was fitted anew: region -> (up-normal, point) [m], ENU)."""
+
+    lost: int
+    flags: dict[str, tuple[bool, ...]]
+    planes: dict[int, tuple[Array, Array]]
+
+
 class Frontend:
     """``track(frame, image)`` -> ``ground(context, image, detections)`` -> (tracks final)
     ``measure(context, tracks)``.  ``lost``: frames the VO reported lost; :meth:`faults`:
@@ -71,6 +89,8 @@ class Frontend:
         self.lost = 0
         self._offset: Array | None = None
         self.checks = FrameChecks()
+        self._sent_frames = 0  # frames whose check flags update() has given
+        self._sent_planes: dict[int, tuple[Array, Array]] = {}
         if config.vo.enabled:
             self.vo = VisualOdometry(camera, config.vo)
             if config.ground.enabled:
@@ -109,6 +129,28 @@ class Frontend:
         pose = pose.copy()
         pose[:3, 3] += self._offset
         return FrameContext(frame, state, vf.relative, pose)
+
+    def update(self) -> FrontendUpdate:
+        """What the frames tracked since the last call changed (:class:`FrontendUpdate`)."""
+        flags = self.checks.flags(self._sent_frames)
+        self._sent_frames += max(map(len, flags.values()), default=0)
+        planes: dict[int, tuple[Array, Array]] = {}
+        if self.ground_estimator is not None:
+            sent = self._sent_planes
+            # a fit replaces the region's tuple: a new object is a new plane
+            planes = {
+                r: p for r, p in self.ground_estimator.world_planes.items() if sent.get(r) is not p
+            }
+            sent.update(planes)
+        return FrontendUpdate(self.lost, flags, planes)
+
+    def apply(self, update: FrontendUpdate) -> None:
+        """Take another frontend's :meth:`update` (one that tracks the frames this one
+        measures): ``lost``, :meth:`faults` and :meth:`measure` then hold its frames."""
+        self.lost = update.lost
+        self.checks.add_flags(update.flags)
+        if self.ground_estimator is not None:
+            self.ground_estimator.set_world_planes(update.planes)
 
     def faults(self) -> list[SensorFault]:
         """The frames' faults so far (:class:`~eyesky.frontend.frame_checks.FrameChecks`)."""

@@ -1,0 +1,61 @@
+"""The frontend as a run stage: a copy that only measures, fed the tracking one's updates."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from eyesky.config import PipelineConfig
+from eyesky.frontend.stage import Frontend
+from eyesky.io.flight import frame_telemetry, load_flight
+from eyesky.io.outputs import clean_json
+from eyesky.io.video import open_frames
+from eyesky.records import Boxes, FrameMeasurements
+from eyesky.sim import simulate_flight
+
+
+@pytest.fixture(scope="module")
+def grass(tmp_path_factory):
+    root = tmp_path_factory.mktemp("stage")
+    simulate_flight(root / "grass", scene="grass", seed=3, frames=45, width=480, height=270)
+    return root / "grass"
+
+
+def _record(m: FrameMeasurements) -> str:
+    """``measurements.jsonl``'s line for the frame, every number to the bit."""
+    return json.dumps(clean_json(m.to_json()), default=repr)
+
+
+def test_a_copy_fed_updates_measures_as_the_frontend_that_tracks(grass, rng):
+    """What ``eyesky run --workers 2`` relies on: the run's frontend never sees an image, yet
+    measures each frame (regions by ray casting onto the fitted planes), counts lost frames
+    and reports the frames' faults as the frontend in the worker does at that frame."""
+    flight = load_flight(grass)
+    frames = open_frames(flight.root / flight.manifest.video, fps=flight.manifest.fps)
+    tel = frame_telemetry(flight, len(frames), frames.fps)
+    cfg = PipelineConfig().frontend
+    tracking, copy = Frontend(flight.camera, cfg, tel), Frontend(flight.camera, cfg, tel)
+    dets = flight.detections.by_frame()
+    planes_seen = 0
+    for k in range(1, len(frames) + 1):
+        image = frames.read(k)
+        boxes = dets.get(k, Boxes.empty())
+        ctx = tracking.ground(tracking.track(k, image), image, boxes)
+        copy.apply(tracking.update())
+        # boxes anywhere in the image, not only the detections the planes were fitted under
+        ltwh = np.c_[rng.uniform(0, 440, (40, 2)), rng.uniform(8, 40, (40, 2))]
+        probe = Boxes.from_arrays(frame=np.full(40, k), ltwh=ltwh)
+        for b in (boxes, probe):
+            assert _record(copy.measure(ctx, b)) == _record(tracking.measure(ctx, b))
+            assert np.array_equal(copy.regions(ctx.vo_pose, b), tracking.regions(ctx.vo_pose, b))
+        assert copy.lost == tracking.lost and copy.faults() == tracking.faults()
+        assert tracking.ground_estimator is not None and copy.ground_estimator is not None
+        planes = dict(tracking.ground_estimator.world_planes)
+        assert planes.keys() == copy.ground_estimator.world_planes.keys()
+        planes_seen = len(planes)
+    assert planes_seen >= 1  # the planes were there to be cast onto (measured: 2)
+    # an update holds only what changed: nothing when nothing was tracked
+    empty = tracking.update()
+    assert empty.planes == {} and all(f == () for f in empty.flags.values())
