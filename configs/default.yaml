@@ -247,3 +247,10 @@ detector:                # the detector eyesky run uses on a flight without a de
   nms_sigma: 0.5         # width of Gaussian Soft-NMS: a score is multiplied by exp(-IoU^2 / sigma)
   max_detections: 300    # per frame, the highest scores kept
   track_min_confidence: 0.0  # tnt.min_confidence in a run on this detector's boxes (its scores run lower)
+
+run:                     # how eyesky run spreads its stages over processes (eyesky/workers.py)
+  workers: 1             # 1: every stage in turn in one process; 2: VO + ground in a worker
+                         #   process; 3: the tracker in a second one; auto: 1 on two cores or
+                         #   fewer, else min(3, cores - 1). The outputs are the same whichever
+                         #   (eyesky run --workers overrides this)
+  queue_frames: 8        # frames in flight at most, read and not yet localised (back-pressure)

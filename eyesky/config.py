@@ -10,8 +10,9 @@ dependency-free ``config.py`` (:mod:`eyesky.frontend.config`, :mod:`eyesky.track
 :mod:`eyesky.backend.config`, :mod:`eyesky.detect.config`), and :class:`PipelineConfig`
 composes them by nesting, so a YAML key is the path to the field: ``frontend.vo.max_features`` is
 ``PipelineConfig().frontend.vo.max_features``.  This module holds the loader, the run-level
-choices (:class:`LocalizerConfig`, :class:`OutputConfig`) and the composition; it imports no
-component code.  ``configs/default.yaml`` documents every key with its default (tested).
+choices (:class:`LocalizerConfig`, :class:`OutputConfig`, :class:`RunConfig`) and the
+composition; it imports no component code.  ``configs/default.yaml`` documents every key with
+its default (tested).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ __all__ = [
     "LocalizerConfig",
     "OutputConfig",
     "PipelineConfig",
+    "RunConfig",
     "TntConfig",
     "TrackerConfig",
     "TrackletConfig",
@@ -296,6 +298,27 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class RunConfig:
+    """How ``eyesky run`` spreads its stages over processes (:mod:`eyesky.workers`).
+
+    ``workers``: 1 runs every stage in turn in one process (the sequential loop); 2 runs VO +
+    ground in a worker process beside the run's (which reads the frames, tracks, localises and
+    writes); 3 the tracker in a second worker; ``"auto"``: :func:`eyesky.workers.auto_workers`
+    (1 on two cores or fewer).  The outputs are the same whichever runs.  ``queue_frames``:
+    frames in flight at most, read and not yet localised (the queues' bound).
+    """
+
+    workers: int | Literal["auto"] = 1
+    queue_frames: int = 8
+
+    def __post_init__(self) -> None:
+        w = self.workers
+        if isinstance(w, bool) or w not in (1, 2, 3, "auto"):
+            raise ValueError(f"workers must be 1, 2, 3 or 'auto', got {short_repr(w)}")
+        at_least(self, "queue_frames", 1)
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     """Everything ``eyesky run`` needs beyond the flight itself: the components' configs
     nested, one key path per field (``configs/default.yaml``)."""
@@ -307,6 +330,7 @@ class PipelineConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     detector: DetectorConfig = field(default_factory=DetectorConfig)
+    run: RunConfig = field(default_factory=RunConfig)
 
 
 def default_config_path() -> Path:

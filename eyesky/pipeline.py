@@ -13,6 +13,9 @@ frame's :class:`~eyesky.frontend.stage.FrameContext` waits in :class:`RunState` 
 Outputs are appended as each frame is final (a killed run keeps every frame already written)
 and ``summary.json`` records how far the run got.
 
+``workers`` (``run.workers``, ``eyesky run --workers``) 2 or 3 runs VO + ground, and with 3 the
+tracker, in worker processes beside this loop's (:mod:`eyesky.workers`), with the same outputs.
+
 A flight without a detection file is detected first, the whole video before the first frame
 is tracked (offline TNT clusters the whole flight at once, so it needs every frame's boxes
 before it starts), into the run folder's ``detections.txt``: the run is then the same run as
@@ -50,6 +53,7 @@ from eyesky.io.outputs import (
 from eyesky.io.video import open_frames
 from eyesky.records import Boxes, FrameEstimate
 from eyesky.tracking.stage import FinalTracks, Tracker
+from eyesky.workers import TrackerClient, Workers, resolve_workers
 
 logger = logging.getLogger(__name__)
 
@@ -68,6 +72,7 @@ def run_flight(
     offline: bool = False,
     detector: str | Path | None = None,
     detect_progress: Progress | None = None,
+    workers: int | str | None = None,
 ) -> RunResult:
     """Run the pipeline over a flight folder and write the run folder (FORMATS.md).
 
@@ -76,8 +81,12 @@ def run_flight(
     ``detector``: weights to detect the flight with (:func:`eyesky.detect.load_detector`),
     whatever detection file it has; without it, the manifest's ``detector:`` runs where the
     flight has no detection file.  ``detect_progress``: the detection pass's progress.
+    ``workers``: 1, 2, 3 or ``"auto"`` (:mod:`eyesky.workers`; None: ``config.run.workers``);
+    the summary's ``config.run.workers`` says how many ran.
     """
     config = config or PipelineConfig()
+    n_workers = resolve_workers(config.run.workers if workers is None else workers)
+    config = dataclasses.replace(config, run=dataclasses.replace(config.run, workers=n_workers))
     started = time.perf_counter()
     detected = detect_flight(flight_dir, out_dir, config, detector, detect_progress)
     if detected is not None:  # the track confidence on this detector's score scale
@@ -94,22 +103,21 @@ def run_flight(
             run.timings_s = {"detect": detected.seconds, **run.timings_s}
             run.load_s -= detected.seconds  # the detection pass ran before the load
         try:
-            for k in range(1, len(frames) + 1):
-                with run.timed("read_frames"):
-                    image = frames.read(k)
-                dets = dets_by_frame.get(k, Boxes.empty())
-                with run.timed("vo"):
-                    ctx = run.frontend.track(k, image)
-                with run.timed("ground"):
-                    run.held.append(run.frontend.ground(ctx, image, dets))
-                with run.timed("tracking"):
-                    final = run.tracker.step(dets, image)
-                run.localize(final)
-                run.frames_done = k
-                if progress is not None:
-                    progress(k, len(frames), {"objects": len(dets)})
-                if k % config.output.summary_every == 0:
-                    run.write_progress()
+            if run.workers is not None:  # the same steps, in worker processes
+                run.workers.run(run, frames, dets_by_frame, progress)
+            else:
+                for k in range(1, len(frames) + 1):
+                    with run.timed("read_frames"):
+                        image = frames.read(k)
+                    dets = dets_by_frame.get(k, Boxes.empty())
+                    with run.timed("vo"):
+                        ctx = run.frontend.track(k, image)
+                    with run.timed("ground"):
+                        run.held.append(run.frontend.ground(ctx, image, dets))
+                    with run.timed("tracking"):
+                        final = run.tracker.step(dets, image)
+                    run.localize(final)
+                    run.end_frame(k, len(frames), {"objects": len(dets)}, progress)
             run.localize(run.tracker.finish())
             with run.timed("localization"):
                 estimates = run.localizer.finish()
@@ -128,9 +136,12 @@ def run_flight(
             run.error = f"{type(e).__name__}: {' '.join(str(e).split())[:300]}"
             raise
         finally:
-            if run.status != "complete":
-                run.salvage()
-            run.write_progress(final=True)
+            try:
+                if run.status != "complete":
+                    run.salvage()
+                run.write_progress(final=True)
+            finally:
+                run.close()
     return run.result()
 
 
@@ -188,7 +199,7 @@ class RunState:
     config: PipelineConfig
     telemetry: FrameTelemetry
     frontend: Frontend
-    tracker: Tracker
+    tracker: Tracker | TrackerClient
     localizer: Localizer
     writer: RunWriter
     started: float
@@ -202,6 +213,8 @@ class RunState:
     load_s: float = 0.0
     #: the detector that made the run's detections.txt (None: the flight's file)
     detector: str | None = None
+    #: the worker processes running stages (None: every stage in this process)
+    workers: Workers | None = None
 
     @classmethod
     def start(
@@ -214,19 +227,40 @@ class RunState:
         writer: RunWriter,
         started: float,
     ) -> RunState:
-        """The stages for ``flight``; the run folder's ground.json and summary.json written."""
+        """The stages for ``flight``; the run folder's ground.json and summary.json written.
+        With ``config.run.workers`` 2 or 3 the worker processes are started (their stages built
+        there) and this run's frontend only measures."""
         telemetry = frame_telemetry(flight, n_frames, fps)
-        run = cls(
-            flight,
-            config,
-            telemetry,
-            Frontend(flight.camera, config.frontend, telemetry),
-            Tracker(config, flight.detections, offline, fps),
-            make_localizer(flight.camera, config, offline),
-            writer,
-            started,
-        )
-        run.write_progress()
+        workers, n = None, resolve_workers(config.run.workers)
+        if n > 1:
+            workers = Workers.start(
+                n,
+                flight.root,
+                flight.camera,
+                config,
+                telemetry,
+                flight.detections,
+                offline,
+                fps,
+            )
+        try:
+            tracker = workers.tracker if workers is not None else None
+            run = cls(
+                flight,
+                config,
+                telemetry,
+                Frontend(flight.camera, config.frontend, telemetry),
+                tracker or Tracker(config, flight.detections, offline, fps),
+                make_localizer(flight.camera, config, offline),
+                writer,
+                started,
+                workers=workers,
+            )
+            run.write_progress()
+        except BaseException:
+            if workers is not None:
+                workers.close()
+            raise
         return run
 
     def __post_init__(self) -> None:
@@ -248,6 +282,19 @@ class RunState:
             yield
         finally:
             self.timings_s[stage] += time.perf_counter() - tic
+
+    def end_frame(self, k: int, n: int, info: dict[str, Any], progress: Progress | None) -> None:
+        """Frame ``k`` of ``n`` localised: counted, reported, the summary rewritten when due."""
+        self.frames_done = k
+        if progress is not None:
+            progress(k, n, info)
+        if k % self.config.output.summary_every == 0:
+            self.write_progress()
+
+    def close(self) -> None:
+        """Stop the worker processes, if any (what they computed is in the outputs)."""
+        if self.workers is not None:
+            self.workers.close()
 
     def localize(self, final: FinalTracks) -> None:
         """Frames whose tracks became final: measure, localise and write each."""
@@ -286,7 +333,9 @@ class RunState:
 
     def _finish_held(self) -> None:
         if self.held:
-            self.localize(self.tracker.finish())
+            # a tracker in a worker may have run ahead of the frames measured here
+            last = self.held[-1].frame
+            self.localize([(f, t) for f, t in self.tracker.finish() if f <= last])
 
     def write_progress(self, final: bool = False) -> None:
         """ground.json and summary.json as the run stands.  ``final`` after a failure: a

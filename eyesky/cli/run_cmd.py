@@ -1,4 +1,5 @@
-"""``eyesky run FLIGHT --out RUN [--config FILE] [--offline] [--force] [--detector W]``."""
+"""``eyesky run FLIGHT --out RUN [--config FILE] [--offline] [--force] [--detector W]
+[--workers N]``."""
 
 from __future__ import annotations
 
@@ -27,7 +28,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "or 'small': the shipped ones) instead of reading the flight's detection file; the "
         "detections go to OUT/detections.txt",
     )
+    p.add_argument(
+        "--workers",
+        metavar="N",
+        type=_workers,
+        help="processes to run the stages in: 1 (one after the other), 2 (VO + ground in a "
+        "worker), 3 (the tracker in another), or auto (1 on two cores or fewer, else "
+        "min(3, cores - 1)); the outputs are the same (default: the config's run.workers, 1)",
+    )
     p.set_defaults(func=run)
+
+
+def _workers(text: str) -> int | str:
+    if text == "auto":
+        return text
+    if text in ("1", "2", "3"):
+        return int(text)
+    raise argparse.ArgumentTypeError(f"expected 1, 2, 3 or auto, got {text!r}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
             offline=args.offline,
             detector=args.detector,
             detect_progress=detect_progress,
+            workers=args.workers,
         )
     print(
         f"wrote {result.out_dir}: {result.frames_done}/{result.frames_total} frames, "

@@ -33,7 +33,7 @@ class Tracker:
     def __init__(
         self, config: PipelineConfig, detections: Boxes, offline: bool, fps: float
     ) -> None:
-        self.name = config.tracker.method
+        self.name = self.name_for(config, offline)
         self._k = 0
         self._finished = False
         self._iou: IouTracker | None = None
@@ -47,10 +47,22 @@ class Tracker:
 
         cfg = dataclasses.replace(config.tnt, fps=fps)
         if offline:
-            self.name = "tnt-offline"
             self._done = tnt_track(detections, None, cfg).by_frame()
         else:
             self._tnt = TntTracker(cfg)
+
+    @staticmethod
+    def name_for(config: PipelineConfig, offline: bool) -> str:
+        """The tracker's ``name`` for a run (``iou``, ``tnt``, ``tnt-offline``), built or not."""
+        if config.tracker.method == "tnt" and offline:
+            return "tnt-offline"
+        return config.tracker.method
+
+    @staticmethod
+    def uses_images_for(name: str) -> bool:
+        """Whether :meth:`step` reads its image (TNT online: appearance and camera motion);
+        the others may be given None."""
+        return name == "tnt"
 
     def step(self, dets: Boxes, image: np.ndarray | None) -> FinalTracks:
         self._k += 1
