@@ -758,9 +758,9 @@ class RunSummary:
     """``summary.json`` (FORMATS.md "A run"): how far a run got, what ran, how fast.
 
     ``timings_s``: seconds per stage plus ``total``; ``summary.json`` adds ``fps`` (frames per
-    second end to end and per stage) and ``last_frame`` (= ``frames_written``, the last frame
-    written).  ``eyesky run`` and ``eyesky reoptimize`` write it; ``source_run`` and
-    ``seconds_per_minute_of_flight`` are reoptimize's.
+    second end to end and per stage), ``ms_per_frame`` (per stage and in total) and
+    ``last_frame`` (= ``frames_written``, the last frame written).  ``eyesky run`` and ``eyesky
+    reoptimize`` write it; ``source_run`` and ``seconds_per_minute_of_flight`` are reoptimize's.
     """
 
     flight: str
@@ -800,6 +800,11 @@ class RunSummary:
         d["fps"] = {
             "end_to_end": done / total if total > 0 else None,
             **{k: (done / v if v > 0 else None) for k, v in stages.items()},
+        }
+        # where the time goes, as the benchmarks print it (a stage in a worker process: its
+        # busy time there, so the stages may add up to more than the whole)
+        d["ms_per_frame"] = {
+            k: (1e3 * v / done if done > 0 else None) for k, v in {**stages, "total": total}.items()
         }
         for name in ("source_run", "seconds_per_minute_of_flight"):
             if d[name] is None:

@@ -275,6 +275,7 @@ def test_run_summary_round_trips(tmp_path):
     d = read_json(tmp_path / "run" / "summary.json")
     # What summary.json adds for its readers: frames per second, per stage and end to end.
     assert d["fps"] == {"end_to_end": 10.0, "vo": 20.0, "tracking": None}
+    assert d["ms_per_frame"] == {"vo": 50.0, "tracking": 0.0, "total": 100.0}
     assert d["last_frame"] == 28 and d["telemetry"]["home"] == [47.0, 8.0, 400.0]
     assert "source_run" not in d  # reoptimize's keys only when they are set
     re = _summary(source_run="/r", seconds_per_minute_of_flight=2.0, estimator=None)
