@@ -45,16 +45,17 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from eyesky.errors import EyeskyError
-from eyesky.frontend.config import FrontendConfig
-from eyesky.frontend.stage import FrameContext, Frontend, FrontendUpdate
-from eyesky.io.flight import FrameTelemetry
-from eyesky.records import Boxes, Camera
-from eyesky.tracking.stage import FinalTracks, Tracker
+from eyesky.records import Boxes
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the stages are imported where they run: a worker imports only its own
     from eyesky.config import PipelineConfig
+    from eyesky.frontend.config import FrontendConfig
+    from eyesky.frontend.stage import FrameContext, Frontend, FrontendUpdate
+    from eyesky.io.flight import FrameTelemetry
     from eyesky.io.video import FrameSource
     from eyesky.pipeline import Progress, RunState
+    from eyesky.records import Camera
+    from eyesky.tracking.stage import FinalTracks, Tracker
 
 __all__ = [
     "FrontendStage",
@@ -125,7 +126,9 @@ class FrontendStage:
     the ground under the frame's detections, as the sequential loop does."""
 
     def __init__(self, camera: Camera, config: FrontendConfig, telemetry: FrameTelemetry) -> None:
-        self.frontend = Frontend(camera, config, telemetry)
+        from eyesky.frontend.stage import Frontend
+
+        self.frontend: Frontend = Frontend(camera, config, telemetry)
 
     def step(self, frame: int, image: np.ndarray, boxes: Boxes) -> FrontendStep:
         t0 = time.perf_counter()
@@ -142,7 +145,9 @@ class TrackerStage:
     def __init__(
         self, config: PipelineConfig, detections: Boxes, offline: bool, fps: float
     ) -> None:
-        self.tracker = Tracker(config, detections, offline, fps)
+        from eyesky.tracking.stage import Tracker
+
+        self.tracker: Tracker = Tracker(config, detections, offline, fps)
 
     def step(self, dets: Boxes, image: np.ndarray | None) -> tuple[FinalTracks, float]:
         tic = time.perf_counter()
@@ -384,6 +389,8 @@ class TrackerClient:
 
     def __init__(self, worker: StageWorker, name: str) -> None:
         self.worker = worker
+        from eyesky.tracking.stage import Tracker
+
         self.name = name
         self.uses_images = Tracker.uses_images_for(name)
         self._k = 0  # steps sent: the frame of the next is _k + 1
@@ -465,6 +472,8 @@ class Workers:
                 started.append(
                     StageWorker("tracking", where, TrackerStage, targs, log_queue, depth)
                 )
+                from eyesky.tracking.stage import Tracker
+
                 tracker = TrackerClient(started[1], Tracker.name_for(config, offline))
         except BaseException:
             for w in started:
