@@ -36,3 +36,8 @@ class ConfigError(EyeskyError):
 
 class DependencyError(EyeskyError):
     """An optional system library is missing; the message says how to install it."""
+
+
+class StageError(EyeskyError):
+    """A stage of ``eyesky run --workers 2|3`` failed in its worker process, or the worker
+    died (:mod:`eyesky.workers`): the message names the stage and the frame."""

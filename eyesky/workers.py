@@ -44,7 +44,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from eyesky.errors import EyeskyError
+from eyesky.errors import EyeskyError, StageError
 from eyesky.records import Boxes
 
 if TYPE_CHECKING:  # the stages are imported where they run: a worker imports only its own
@@ -101,10 +101,6 @@ def resolve_workers(workers: int | str) -> int:
     if isinstance(workers, bool) or workers not in (1, 2, 3):
         raise ValueError(f"workers must be 1, 2, 3 or 'auto', got {workers!r}")
     return int(workers)
-
-
-class StageError(EyeskyError):
-    """A stage failed in its worker process, or the worker died: names the stage and frame."""
 
 
 # --- the stages as a worker runs them ---------------------------------------------------------
@@ -501,24 +497,24 @@ class Workers:
         :func:`eyesky.pipeline.run_flight` does, frame by frame, with up to ``queue_frames``
         frames in flight."""
         n, depth = len(frames), run.config.run.queue_frames
-        flight: dict[int, tuple[Boxes, np.ndarray | None]] = {}  # frames sent, not localised
+        in_flight: dict[int, tuple[Boxes, np.ndarray | None]] = {}  # sent, not localised
         read_failed: tuple[int, Exception] | None = None  # raised when its frame is reached
         sent = 0
         for k in range(1, n + 1):
             while read_failed is None and sent < min(n, k - 1 + depth):
                 sent += 1
                 try:
-                    flight[sent] = self._send(run, frames, sent, dets_by_frame)
+                    in_flight[sent] = self._send(run, frames, sent, dets_by_frame)
                 except Exception as e:  # noqa: BLE001 - the sequential run would meet it there
                     read_failed = (sent, e)
             if read_failed is not None and read_failed[0] == k:
                 raise read_failed[1]
-            dets, image = flight.pop(k)
+            dets, image = in_flight.pop(k)
             self._localize(run, k, dets, image)
             try:
                 run.end_frame(k, n, {"objects": len(dets)}, progress)
             except KeyboardInterrupt:
-                self._drain(run, k, flight, n)
+                self._drain(run, k, in_flight, n)
                 raise
 
     def _send(
@@ -550,15 +546,19 @@ class Workers:
         run.localize(final)
 
     def _drain(
-        self, run: RunState, k: int, flight: dict[int, tuple[Boxes, np.ndarray | None]], n: int
+        self,
+        run: RunState,
+        k: int,
+        in_flight: dict[int, tuple[Boxes, np.ndarray | None]],
+        n: int,
     ) -> None:
         """After a Ctrl-C at frame ``k``: the frames in flight localised and written, so the
         run stops at a frame boundary with nothing computed thrown away."""
-        if flight:
-            logger.info("stopping: finishing the %d frames in flight", len(flight))
+        if in_flight:
+            logger.info("stopping: finishing the %d frames in flight", len(in_flight))
         try:
-            for j in sorted(flight):
-                dets, image = flight.pop(j)
+            for j in sorted(in_flight):
+                dets, image = in_flight.pop(j)
                 self._localize(run, j, dets, image)
                 run.end_frame(j, n, {"objects": len(dets)}, None)
         except Exception as e:  # noqa: BLE001 - the interrupt is what the run reports
