@@ -124,6 +124,31 @@ def compare_workers(
                 + " | ".join(f"{x:.1f}" for x in ms)
                 + f" | {'yes' if same[(scene, w)] else 'NO'} |"
             )
+    if 1 in workers:
+        print(
+            "\nBound on free cores, from the sequential run's stage times (the busiest process "
+            "sets the pace; load and start-up left out): "
+            + "; ".join(
+                f"{scene} " + ", ".join(f"{w}: {b:.2f}×" for w, b in bounds(last[(scene, 1)]))
+                for scene in scenes
+            )
+        )
+        print(
+            "(a session's processes share its slice of a contended machine: where other "
+            "work fills the cores, more processes cannot run a flight faster)"
+        )
+
+
+def bounds(summary: dict) -> list[tuple[int, float]]:
+    """Speed-ups ``--workers`` 2 and 3 can give at most where each process has a core: the
+    sequential run's processing time over that of the busiest process (eyesky.workers:
+    VO + ground in one worker, with 3 the tracker in another, the rest in the run's)."""
+    t = summary["timings_s"]
+    work = sum(t.get(k, 0.0) for k in STAGES)
+    front = t.get("vo", 0.0) + t.get("ground", 0.0)
+    track = t.get("tracking", 0.0)
+    rest = work - front - track
+    return [(2, work / max(front, rest + track)), (3, work / max(front, track, rest))]
 
 
 def main(argv: list[str] | None = None) -> None:

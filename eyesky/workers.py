@@ -433,7 +433,12 @@ class Workers:
 
     :meth:`start` them, :meth:`run` the frames through them, :meth:`close` them (always)."""
 
-    def __init__(self, frontend: StageWorker, tracker: TrackerClient | None, logs: Any) -> None:
+    def __init__(
+        self,
+        frontend: StageWorker,
+        tracker: TrackerClient | None,
+        logs: logging.handlers.QueueListener,
+    ) -> None:
         self.frontend = frontend
         self.tracker = tracker
         self._logs = logs
