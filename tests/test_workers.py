@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import shutil
 import signal
 from contextlib import contextmanager
 
@@ -201,3 +202,20 @@ def test_ctrl_c_finishes_the_frames_in_flight_and_stops_the_workers(flight, tmp_
     assert not _eyesky_workers()
     with open(out / "measurements.jsonl") as f:
         assert [json.loads(line)["frame"] for line in f] == list(range(1, 14))
+
+
+def test_a_frame_that_cannot_be_read_stops_the_run_there(flight, tmp_path, capsys):
+    """Frame 31 is read while frames 24-30 are in flight: they are finished and written, and
+    the run fails at frame 31 with the sequential run's error."""
+    bad = tmp_path / "flight"
+    shutil.copytree(flight, bad)
+    frames = sorted((bad / "frames").iterdir())
+    frames[30].write_bytes(b"broken")  # frame 31
+    with no_hang(120):
+        code = main(["-q", "run", str(bad), "--out", str(tmp_path / "run"), "--workers", "2"])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and err.count("\n") == 0 and frames[30].name in err
+    summary = read_json(tmp_path / "run" / "summary.json")
+    assert summary["status"] == "failed" and summary["frames_done"] == 30
+    assert len(read_tum(tmp_path / "run" / "camera.tum")) == 30
+    assert not _eyesky_workers()
