@@ -244,13 +244,13 @@ class RunState:
                 fps,
             )
         try:
-            tracker = workers.tracker if workers is not None else None
+            client = workers.tracker if workers is not None else None
             run = cls(
                 flight,
                 config,
                 telemetry,
                 Frontend(flight.camera, config.frontend, telemetry),
-                tracker or Tracker(config, flight.detections, offline, fps),
+                client if client is not None else Tracker(config, flight.detections, offline, fps),
                 make_localizer(flight.camera, config, offline),
                 writer,
                 started,
