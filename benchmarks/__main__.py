@@ -9,6 +9,7 @@ from benchmarks import (
     ablation,
     backend,
     detector,
+    faults,
     frontend,
     map3d,
     memory,
@@ -27,6 +28,7 @@ BENCHMARKS = {
     "telemetry": telemetry.main,
     "map3d": map3d.main,
     "detector": detector.main,
+    "faults": faults.main,
 }
 
 if __name__ == "__main__":
