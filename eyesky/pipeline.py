@@ -328,6 +328,7 @@ class RunState:
                 gps=len(tel.gps or ()),
                 home=None if home is None else home.as_tuple(),
                 frames_without_telemetry=len(self.telemetry.missing),
+                clock_correction_s=self.flight.clock_correction_s,
             ),
             components=ComponentsSummary(
                 vo=vo,

@@ -96,6 +96,10 @@ class Manifest:
     mount: MountSpec = field(default_factory=MountSpec)
     baro: BaroSpec = field(default_factory=BaroSpec)
     detector: DetectorSpec | None = None
+    #: ``camera_trigger``: where the log's CAMERA_TRIGGER stamps place frame 1 off
+    #: ``first_frame_time`` (one per frame, steady), the frames are put where they say
+    #: (:func:`eyesky.io.sensor_checks.clock_offset`); ``manifest``: ``first_frame_time`` as given.
+    clock_sync: Literal["camera_trigger", "manifest"] = "camera_trigger"
 
     def detections_path(self, root: Path) -> Path | None:
         """The detection file, None where the manifest names none."""
@@ -115,6 +119,8 @@ class Flight:
     ``faults``: the sensor faults its log and detections show (:mod:`eyesky.io.sensor_checks`);
     ``masked``: per kind of the log ("baro", "attitude", "gps"), stretches of the log's clock
     [s] whose samples :func:`frame_telemetry` does not use (dropouts, steps, jumps).
+    ``clock_correction_s``: what frame 1's log time was moved by from the manifest's
+    ``first_frame_time`` (the camera triggers', ``clock_sync``; 0: none): :attr:`first_frame_time`.
     """
 
     root: Path
@@ -125,6 +131,12 @@ class Flight:
     warnings: InputWarnings = field(default_factory=InputWarnings)
     faults: tuple[SensorFault, ...] = ()
     masked: dict[str, tuple[tuple[float, float], ...]] = field(default_factory=dict)
+    clock_correction_s: float = 0.0
+
+    @property
+    def first_frame_time(self) -> float:
+        """Frame 1's time on the log's clock [s], corrected (``clock_correction_s``)."""
+        return self.manifest.first_frame_time + self.clock_correction_s
 
 
 # Telemetry-free defaults a user is most likely to omit: hfov of a typical drone camera.
@@ -264,8 +276,9 @@ def load_flight(
     camera = camera_for(m, frames.width, frames.height, root / MANIFEST)
     ref = m.baro.reference
     telemetry = load_telemetry(root / m.telemetry, baro_reference=ref)
+    correction = clock_correction(telemetry, m, len(frames), frames.fps)
     # the video against the log before anything is run: no overlap is an error here
-    log_times = m.first_frame_time + np.arange(len(frames)) / frames.fps
+    log_times = m.first_frame_time + correction + np.arange(len(frames)) / frames.fps
     overlap = check_log_overlap(
         telemetry, log_times, root / m.video, root / m.telemetry, root / MANIFEST
     )
@@ -296,8 +309,27 @@ def load_flight(
         frames_outside_log=len(overlap.outside),
         no_attitude=no_attitude(telemetry, root / m.telemetry),
     )
-    check = check_flight(telemetry, detections, m.first_frame_time, len(frames), frames.fps)
-    return Flight(root, m, camera, telemetry, detections, warnings, check.faults, check.masked)
+    check = check_flight(
+        telemetry, detections, m.first_frame_time, len(frames), frames.fps, correction
+    )
+    return Flight(
+        root, m, camera, telemetry, detections, warnings, check.faults, check.masked, correction
+    )
+
+
+def clock_correction(telemetry: Telemetry, m: Manifest, n_frames: int, fps: float) -> float:
+    """What frame 1's log time is moved by [s]: the camera triggers' offset from
+    ``first_frame_time`` where they measure one beyond the tolerance (and within the largest
+    correction, ``sensor_checks.CLOCK_MAX_CORRECTION_S``) and ``clock_sync`` is
+    ``camera_trigger``, else 0."""
+    from eyesky.io.sensor_checks import CLOCK_MAX_CORRECTION_S, CLOCK_TOLERANCE_S, clock_offset
+
+    if m.clock_sync != "camera_trigger":
+        return 0.0
+    offset = clock_offset(telemetry.camera_triggers, m.first_frame_time, n_frames, fps)
+    if offset is None or not CLOCK_TOLERANCE_S < abs(offset) <= CLOCK_MAX_CORRECTION_S:
+        return 0.0
+    return offset
 
 
 # --- telemetry at the video's frames: what every stage reads per frame ----------------------
@@ -388,10 +420,11 @@ def velocity_fixes_at_frames(
 
 
 def frame_telemetry(flight: Flight, n_frames: int, fps: float) -> FrameTelemetry:
-    """Telemetry at the first ``n_frames`` frames of ``flight`` (video at ``fps``); NaN at
-    the frames inside a kind's ``flight.masked`` stretches (no sample there)."""
+    """Telemetry at the first ``n_frames`` frames of ``flight`` (video at ``fps``; frame 1 at
+    ``flight.first_frame_time``, clock-corrected); NaN at the frames inside a kind's
+    ``flight.masked`` stretches (no sample there)."""
     times = np.arange(n_frames) / fps
-    log_t = flight.manifest.first_frame_time + times
+    log_t = flight.first_frame_time + times
     tel = flight.telemetry
     n = n_frames
     att = tel.attitude.at(log_t) if tel.attitude is not None else np.full((n, 3), np.nan)

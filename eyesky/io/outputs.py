@@ -729,7 +729,9 @@ RunStatus = Literal["running", "complete", "failed", "interrupted"]
 
 @dataclass(frozen=True)
 class TelemetrySummary:
-    """What the flight log held: its path, samples per kind, home (lat, lon, alt) or None."""
+    """What the flight log held: its path, samples per kind, home (lat, lon, alt) or None;
+    ``clock_correction_s``: what frame 1's log time was moved by from ``first_frame_time``
+    (the camera triggers', :attr:`eyesky.io.flight.Flight.clock_correction_s`) [s]."""
 
     source: str
     baro: int
@@ -737,6 +739,7 @@ class TelemetrySummary:
     gps: int
     home: tuple[float, float, float] | None
     frames_without_telemetry: int
+    clock_correction_s: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,9 @@ span ``first_frame_time + [0, (N - 1)/fps]``):
 - ``step`` (attitude): the yaw turning between two samples by more than :data:`YAW_STEP_DEG`
   beyond the median turn of its neighbours (a compass disturbed; a real turn is smooth);
 - ``clock_offset`` (telemetry): the log's ``CAMERA_TRIGGER`` stamps, where there is one per
-  frame, placing frame 1 more than :data:`CLOCK_TOLERANCE_S` away from ``first_frame_time``;
+  frame, placing frame 1 more than :data:`CLOCK_TOLERANCE_S` away from ``first_frame_time``
+  (:func:`clock_offset`); the flight's frame times are then corrected by it
+  (``flight.yaml`` ``clock_sync: camera_trigger``, the default) and the fault says so;
 - detections ``missing``: at least :data:`NO_DETECTIONS_S` of frames without a detection in
   a flight with :data:`MIN_DETECTIONS_PER_FRAME` or more per frame around them; ``burst``:
   frames with far more detections than the flight's median (:data:`BURST_FACTOR`).
@@ -51,6 +53,7 @@ __all__ = [
     "check_detections",
     "check_flight",
     "check_telemetry",
+    "clock_offset",
     "frame_runs",
 ]
 
@@ -72,6 +75,14 @@ GPS_VEL_ERROR_MPS, GPS_MAX_SPEED_MPS = 3.0, 30.0
 YAW_STEP_DEG = 4.0
 #: [s] camera triggers farther than this from first_frame_time are a clock offset.
 CLOCK_TOLERANCE_S = 0.05
+#: [frame periods] the triggers measure frame 1's time only where their median distance from
+#: a steady frame clock (after the offset) is below this: a log whose stamps jitter by more
+#: (a ground station's receive times over a bad link) cannot place a frame.
+CLOCK_MAX_SPREAD_FRAMES = 0.25
+#: [s] the largest offset corrected: farther off, first_frame_time is on another clock or
+#: zone (an hour, a .bin's boot clock) rather than a camera late by a few frames, and the
+#: manifest is to be fixed (a video the log then does not overlap stays an error).
+CLOCK_MAX_CORRECTION_S = 5.0
 #: [s] the shortest stretch without detections reported, and the detections per frame the
 #: seconds around it must average.
 NO_DETECTIONS_S, MIN_DETECTIONS_PER_FRAME = 1.0, 2.0
@@ -129,10 +140,16 @@ class _Found:
 
 
 def check_flight(
-    telemetry: Telemetry, detections: Boxes, first_frame_time: float, n_frames: int, fps: float
+    telemetry: Telemetry,
+    detections: Boxes,
+    first_frame_time: float,
+    n_frames: int,
+    fps: float,
+    clock_correction_s: float = 0.0,
 ) -> SensorCheck:
-    """Every check on a loaded flight (its log and its detections); each fault logged."""
-    tel = check_telemetry(telemetry, first_frame_time, n_frames, fps)
+    """Every check on a loaded flight (its log and its detections); each fault logged.
+    ``clock_correction_s``: see :func:`check_telemetry`."""
+    tel = check_telemetry(telemetry, first_frame_time, n_frames, fps, clock_correction_s)
     faults = (*tel.faults, *check_detections(detections, n_frames, fps))
     for f in faults:
         logger.warning(
@@ -148,10 +165,20 @@ def check_flight(
 
 
 def check_telemetry(
-    telemetry: Telemetry, first_frame_time: float, n_frames: int, fps: float
+    telemetry: Telemetry,
+    first_frame_time: float,
+    n_frames: int,
+    fps: float,
+    clock_correction_s: float = 0.0,
 ) -> SensorCheck:
-    """The log's faults while the video runs (module docstring); ``masked`` on its clock."""
-    t_first = float(first_frame_time)
+    """The log's faults while the video runs (module docstring); ``masked`` on its clock.
+
+    ``first_frame_time``: the manifest's [s on the log's clock]; ``clock_correction_s``: what
+    the flight's frame times are shifted by (:func:`clock_offset`, 0: none): frame 1 is at
+    ``first_frame_time + clock_correction_s`` for every check but the clock's own, which
+    compares the triggers with the manifest's time and says whether it was corrected.
+    """
+    t_first = float(first_frame_time) + float(clock_correction_s)
     found = _Found(t_first, t_first + (n_frames - 1) / fps, fps)
     for sensor, attr, what in _KINDS:
         ts: TimeSeries | None = getattr(telemetry, attr)
@@ -163,7 +190,7 @@ def check_telemetry(
                 _gps_jumps(found, ts, telemetry.gps_velocity)
             else:
                 _yaw_steps(found, ts)
-    _clock(found, telemetry.camera_triggers, n_frames)
+    _clock(found, telemetry.camera_triggers, float(first_frame_time), n_frames, clock_correction_s)
     found.faults.sort(key=lambda f: (f.start_s, f.sensor))
     masked = {k: tuple(_merge(v)) for k, v in found.masked.items()}
     return SensorCheck(tuple(found.faults), masked)
@@ -325,24 +352,50 @@ def _yaw_steps(found: _Found, ts: TimeSeries) -> None:
         found.add("attitude", "step", t0, t1, f"the yaw jumped {peak:.1f} deg and back", mask=False)
 
 
-def _clock(found: _Found, triggers: Array, n_frames: int) -> None:
-    """One camera trigger per frame (give or take a few) at the frame rate: frame 1's."""
+def clock_offset(
+    triggers: Array, first_frame_time: float, n_frames: int, fps: float
+) -> float | None:
+    """What the camera triggers put frame 1 off ``first_frame_time`` by [s] (trigger minus
+    manifest), or None where they cannot tell: not one trigger per frame (give or take 1 %),
+    not at the frame rate, or stamps too scattered about a steady frame clock
+    (:data:`CLOCK_MAX_SPREAD_FRAMES`).  The median over every frame, so a few late stamps do
+    not move it."""
     trig = np.asarray(triggers, float)
     if len(trig) < 2 or abs(len(trig) - n_frames) > max(2, n_frames // 100):
-        return
-    if abs(float(np.median(np.diff(trig))) * found.fps - 1.0) > 0.05:
-        return
+        return None
+    if abs(float(np.median(np.diff(trig))) * fps - 1.0) > 0.05:
+        return None
     m = min(len(trig), n_frames)
-    offset = float(np.median(trig[:m] - found.t_first - np.arange(m) / found.fps))
-    if abs(offset) > CLOCK_TOLERANCE_S:
-        found.add(
-            "telemetry",
-            "clock_offset",
-            found.t_first,
-            found.t_last,
-            f"CAMERA_TRIGGER puts frame 1 {offset:+.2f} s from first_frame_time",
-            mask=False,
-        )
+    res = trig[:m] - float(first_frame_time) - np.arange(m) / fps
+    offset = float(np.median(res))
+    if float(np.median(np.abs(res - offset))) * fps > CLOCK_MAX_SPREAD_FRAMES:
+        return None
+    return offset
+
+
+def _clock(
+    found: _Found, triggers: Array, first_frame_time: float, n_frames: int, correction: float
+) -> None:
+    """A clock offset the triggers measure against the manifest's ``first_frame_time``."""
+    offset = clock_offset(triggers, first_frame_time, n_frames, found.fps)
+    if offset is None or abs(offset) <= CLOCK_TOLERANCE_S:
+        return
+    if abs(correction - offset) <= 1e-9:
+        what = f"; the frame times are corrected by {offset:+.3f} s"
+    elif correction == 0.0 and abs(offset) > CLOCK_MAX_CORRECTION_S:
+        what = f"; not corrected (more than {CLOCK_MAX_CORRECTION_S:g} s: fix first_frame_time)"
+    elif correction == 0.0:
+        what = "; not corrected (flight.yaml clock_sync: manifest)"
+    else:
+        what = f"; the frame times are shifted by {correction:+.3f} s"
+    found.add(
+        "telemetry",
+        "clock_offset",
+        found.t_first,
+        found.t_last,
+        f"CAMERA_TRIGGER puts frame 1 {offset:+.2f} s from first_frame_time{what}",
+        mask=False,
+    )
 
 
 def frame_runs(flags: NDArray[np.bool_], times: Array) -> list[tuple[float, float, int]]:

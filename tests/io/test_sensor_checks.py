@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eyesky.io.sensor_checks import check_detections, check_telemetry, frame_runs
+from eyesky.io.sensor_checks import check_detections, check_telemetry, clock_offset, frame_runs
 from eyesky.io.telemetry import (
     ATTITUDE_COLUMNS,
     BARO_COLUMNS,
@@ -220,3 +220,30 @@ def test_frame_runs() -> None:
     flags = np.array([0, 1, 1, 0, 0, 1, 0, 1], bool)
     assert frame_runs(flags, np.arange(8) / 10) == [(0.1, 0.2, 2), (0.5, 0.5, 1), (0.7, 0.7, 1)]
     assert frame_runs(np.zeros(3, bool), np.arange(3) / 10.0) == []
+
+
+def test_clock_offset_measured_from_the_triggers(rng) -> None:
+    tel = _telemetry(rng)
+    trig = tel.camera_triggers
+    assert clock_offset(trig, T0 + 0.5, N, FPS) == pytest.approx(-0.5, abs=1e-9)
+    assert clock_offset(trig, T0, N, FPS) == pytest.approx(0.0, abs=1e-9)
+    late = trig.copy()
+    late[::7] += 0.2  # a few stamps late: the median holds
+    assert clock_offset(late, T0 + 0.5, N, FPS) == pytest.approx(-0.5, abs=1e-9)
+    # stamps scattered by a frame and more cannot place frame 1
+    assert clock_offset(trig + rng.uniform(-1.5, 1.5, N) / FPS, T0 + 0.5, N, FPS) is None
+    assert clock_offset(trig[::2], T0 + 0.5, N, FPS) is None  # not one per frame
+
+
+def test_a_corrected_clock_is_reported_and_the_other_faults_follow_it(rng) -> None:
+    tel = _telemetry(rng)
+    tel = replace(tel, baro=_edit(tel.baro, 1004.0, 1005.0, 0, add=30.0))
+    # the manifest puts frame 1 at 1000.5 s, the triggers at 1000 s
+    off = _check(tel, first_frame_time=T0 + 0.5)
+    corrected = list(check_telemetry(tel, T0 + 0.5, N, FPS, clock_correction_s=-0.5).faults)
+    clock = [f for f in corrected if f.kind == "clock_offset"]
+    assert len(clock) == 1 and "corrected by -0.500 s" in clock[0].detail
+    assert "not corrected" in next(f for f in off if f.kind == "clock_offset").detail
+    step = next(f for f in corrected if f.kind == "step")
+    assert step.start_s == pytest.approx(4.0, abs=0.05)  # on the triggers' clock
+    assert next(f for f in off if f.kind == "step").start_s == pytest.approx(3.5, abs=0.05)

@@ -80,6 +80,8 @@ def test_partial_overlap_and_odd_detections_are_warned_and_counted(flight, tmp_p
     # before it)
     shift = (end - t0) - (FRAMES - 10.5) / 30.0
     f = _copy(flight, tmp_path, shift_s=shift)
+    # the manifest's time as given: the log's camera triggers would correct the shift
+    (f / "flight.yaml").write_text((f / "flight.yaml").read_text() + "clock_sync: manifest\n")
     dets = f / "detections.txt"
     rows = dets.read_text().splitlines()
     extra = [

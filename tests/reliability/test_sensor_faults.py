@@ -152,4 +152,33 @@ def test_simulated_fault_is_reported(tmp_path: Path, fault: Fault, sensor: str, 
         f, tol = found[0], 0.21 if sensor == "gps" else 0.1  # 5 Hz GPS
         assert f["start_s"] == pytest.approx(fault.start_s, abs=tol)
         assert f["end_s"] == pytest.approx(fault.end_s, abs=tol)
+    else:  # the triggers' frame times used: first_frame_time was 0.5 s late
+        assert s["telemetry"]["clock_correction_s"] == pytest.approx(-0.5, abs=1e-3)
     assert np.isfinite(s["timings_s"]["total"])
+
+
+def test_clock_offset_corrected_by_the_camera_triggers(clean: Path, tmp_path: Path) -> None:
+    """A first_frame_time 0.5 s late reads the clean flight's telemetry at every frame once
+    the triggers correct it; ``clock_sync: manifest`` keeps the manifest's time."""
+    from eyesky.io.flight import frame_telemetry, load_flight
+
+    flight = tmp_path / "flight"
+    fault = Fault("clock_offset", 0.0, 0.0, 0.5)
+    simulate_flight(flight, "grass", seed=5, frames=FRAMES, width=W, height=H, faults=[fault])
+    truth = frame_telemetry(load_flight(clean), FRAMES, FPS)
+    fl = load_flight(flight)
+    assert fl.clock_correction_s == pytest.approx(-0.5, abs=1e-3)
+    got = frame_telemetry(fl, FRAMES, FPS)
+    for name in ("attitude", "baro_alt", "gps_enu"):
+        np.testing.assert_allclose(getattr(got, name), getattr(truth, name), atol=1e-4)
+    (f,) = [f for f in fl.faults if f.kind == "clock_offset"]
+    assert "corrected by -0.500 s" in f.detail
+
+    manifest = flight / "flight.yaml"
+    manifest.write_text(manifest.read_text() + "clock_sync: manifest\n")
+    fl = load_flight(flight)
+    assert fl.clock_correction_s == 0.0
+    (f,) = [f for f in fl.faults if f.kind == "clock_offset"]
+    assert "not corrected" in f.detail
+    late = frame_telemetry(fl, FRAMES, FPS)
+    assert np.max(np.abs(late.baro_alt - truth.baro_alt)) > 0.1  # read 0.5 s late
