@@ -16,8 +16,8 @@ with several seeds, the cells are means over the seeds and ``back`` counts the s
 ``during`` is the whole video.
 
 Every flight and run stays under ``--work`` (a flight already there is reused, a run is
-redone); ``faults.json`` there holds every row.  The default (one seed, every kind, 480
-frames at 480x270) takes about 15 minutes on one core.
+redone unless ``--resume`` and complete); ``faults.json`` there holds every row.  The default
+(one seed, every kind, 480 frames at 480x270) takes about 15 minutes on one free core.
 """
 
 from __future__ import annotations
@@ -169,8 +169,12 @@ def _flight(work: Path, args: argparse.Namespace, seed: int, kind: str | None) -
     return flight
 
 
-def _run(flight: Path, config: PipelineConfig) -> Path:
+def _run(flight: Path, config: PipelineConfig, resume: bool = False) -> Path:
     out = flight.with_name(flight.name + "_run")
+    summary = out / "summary.json"
+    if resume and summary.is_file():
+        if json.loads(summary.read_text(encoding="utf-8")).get("status") == "complete":
+            return out
     run_flight(flight, out, config)
     return out
 
@@ -224,6 +228,9 @@ def main(argv: list[str] | None = None) -> list[Row]:
     ap.add_argument("--size", nargs=2, type=int, default=[480, 270], help="image width height")
     ap.add_argument("--config", type=Path, default=None, help="pipeline config (default: defaults)")
     ap.add_argument("--work", type=Path, default=Path("faults_work"))
+    ap.add_argument(
+        "--resume", action="store_true", help="keep the runs already complete under --work"
+    )
     args = ap.parse_args(argv)
     for kind in args.kinds:
         if kind != "clock_offset" and args.start + FAULTS[kind][0] + AFTER_S > args.frames / 30.0:
@@ -235,13 +242,13 @@ def main(argv: list[str] | None = None) -> list[Row]:
     for seed in args.seeds:
         tic = time.perf_counter()
         clean_flight = _flight(args.work, args, seed, None)
-        clean_run = _run(clean_flight, config)
+        clean_run = _run(clean_flight, config, args.resume)
         print(f"seed {seed} clean ({time.perf_counter() - tic:.0f} s)", flush=True)
         fps = _fps(clean_flight)
         for kind in args.kinds:
             tic = time.perf_counter()
             flight = _flight(args.work, args, seed, kind)
-            run = _run(flight, config)
+            run = _run(flight, config, args.resume)
             spans = windows(kind, args.start, fps, args.frames)
             row = Row(
                 kind,

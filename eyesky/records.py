@@ -237,7 +237,8 @@ FaultSensor = Literal["baro", "attitude", "gps", "telemetry", "camera", "detecti
 #: triggers disagree with ``first_frame_time``; ``vo_lost``: frames the VO could not track;
 #: ``frozen``: a frame repeating the one before; ``overexposed``: mostly saturated;
 #: ``low_detail``: far less sharp than the frames before (blur, ground without texture);
-#: ``burst``: far more detections than usual.
+#: ``burst``: far more detections than usual; ``no_baseline``: the camera turning without
+#: moving (a hover while yawing): the VO can triangulate nothing new.
 FaultKind = Literal[
     "missing",
     "dropout",
@@ -249,6 +250,7 @@ FaultKind = Literal[
     "overexposed",
     "low_detail",
     "burst",
+    "no_baseline",
 ]
 
 

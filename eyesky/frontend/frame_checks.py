@@ -12,10 +12,19 @@ Per frame, from the image alone (about a millisecond at 960x540):
   frames without a fault: blur, or a stretch of ground without texture.
 
 and from the VO: ``vo_lost``, from a frame where it lost itself until it tracks again.
+
+From the camera's motion (:meth:`FrameChecks.motion`): ``no_baseline``, from the camera
+turning by :data:`NO_BASELINE_MIN_TURN_DEG` or more over the last :data:`BASELINE_WINDOW_S`
+while its translation over that second subtends less than
+:data:`NO_BASELINE_MAX_PARALLAX_DEG` at the ground it looks at (a hover while yawing) until
+it moves again (:data:`BASELINE_RESUME_PARALLAX_DEG`): what comes into view cannot be
+triangulated, the VO's map empties and its steps are not to be trusted
+(:class:`~eyesky.frontend.stage.Frontend` drops them and restarts the VO after it).
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import cv2
@@ -33,12 +42,22 @@ SATURATED_FRACTION = 0.5
 LOW_DETAIL_RATIO = 0.65
 #: frames (without a fault) whose median sharpness is the reference
 REFERENCE_FRAMES = 60
+#: [s] the window over which the camera's turn and its translation are compared
+BASELINE_WINDOW_S = 1.0
+#: [deg] a turn this large in the window ...
+NO_BASELINE_MIN_TURN_DEG = 5.0
+#: [deg] ... with a translation subtending less than this at the viewed ground: no baseline
+#: (a 2.3 deg two-view start needs about 5 s of this; flying at 2 m/s from 35 m gives 3.3)
+NO_BASELINE_MAX_PARALLAX_DEG = 0.5
+#: [deg] the stretch ends when the translation over the window subtends this again
+BASELINE_RESUME_PARALLAX_DEG = 1.0
 
 _DETAIL: dict[str, str] = {
     "frozen": "{n} frames repeat the one before (a camera stall)",
     "overexposed": "{n} frames over-exposed (most pixels saturated)",
     "low_detail": "{n} frames with little image detail (blur, or ground without texture)",
     "vo_lost": "no VO in {n} frames (lost, then re-initialising)",
+    "no_baseline": "{n} frames turning without moving (no baseline: VO steps not used)",
 }
 
 
@@ -51,6 +70,8 @@ class FrameChecks:
         self._prev: np.ndarray | None = None
         self._sharpness: deque[float] = deque(maxlen=REFERENCE_FRAMES)
         self._vo_lost = False  # from a loss until the VO tracks again
+        self._motion: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self._no_baseline = False
 
     def image(self, image: np.ndarray) -> None:
         """One frame's image (H, W, 3) BGR or (H, W) grey, uint8, in frame order."""
@@ -86,6 +107,48 @@ class FrameChecks:
         elif status == "ok":
             self._vo_lost = False
         self._flags["vo_lost"].append(self._vo_lost)
+
+    def motion(
+        self, time: float, world_R_cam: Array | None, world_v: Array | None, depth_m: float
+    ) -> bool:
+        """One frame's camera orientation ``world_R_cam`` (3, 3), horizontal-and-vertical
+        velocity ``world_v`` (3,) [m/s] and distance to the ground it looks at ``depth_m``
+        [m] (None / NaN where unknown) at video ``time`` [s]: whether the frame is in a
+        stretch without baseline (module docstring).  The stretch starts on a turn of
+        :data:`NO_BASELINE_MIN_TURN_DEG` in :data:`BASELINE_WINDOW_S` with the window's
+        translation (its mean velocity times its length) under
+        :data:`NO_BASELINE_MAX_PARALLAX_DEG`, and lasts until the camera moves again (the
+        translation over :data:`BASELINE_RESUME_PARALLAX_DEG`) or its pose is unknown."""
+        known = (
+            world_R_cam is not None
+            and world_v is not None
+            and bool(np.all(np.isfinite(world_R_cam)) and np.all(np.isfinite(world_v)))
+            and math.isfinite(depth_m)
+            and depth_m > 0
+        )
+        if not known:
+            self._motion.clear()
+            self._no_baseline = False
+        else:
+            assert world_R_cam is not None and world_v is not None
+            self._motion.append((time, np.asarray(world_R_cam, float), np.asarray(world_v)))
+            while len(self._motion) > 1 and self._motion[1][0] <= time - BASELINE_WINDOW_S:
+                self._motion.popleft()
+            t0, R0, _ = self._motion[0]
+            if time - t0 >= BASELINE_WINDOW_S - 1e-6:
+                cos = (np.trace(R0.T @ world_R_cam) - 1.0) / 2.0
+                turn = math.degrees(math.acos(float(np.clip(cos, -1.0, 1.0))))
+                v = np.mean([m[2] for m in self._motion], axis=0)
+                moved = float(np.linalg.norm(v)) * (time - t0)
+                parallax = math.degrees(math.atan2(moved, depth_m))
+                if self._no_baseline:
+                    self._no_baseline = parallax < BASELINE_RESUME_PARALLAX_DEG
+                else:
+                    self._no_baseline = (
+                        turn >= NO_BASELINE_MIN_TURN_DEG and parallax < NO_BASELINE_MAX_PARALLAX_DEG
+                    )
+        self._flags["no_baseline"].append(self._no_baseline)
+        return self._no_baseline
 
     def faults(self, times: Array) -> list[SensorFault]:
         """The stretches of each kind, ``start_s``/``end_s`` the first and the last such

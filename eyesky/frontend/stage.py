@@ -17,6 +17,7 @@ moved onto the telemetry's ENU (by the GPS position where VO starts) so the grou
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,6 +71,9 @@ class Frontend:
         self.ground_estimator: GroundEstimator | None = None
         self.lost = 0
         self._offset: Array | None = None
+        self._turning = False  # in a stretch without baseline (FrameChecks.motion)
+        self._gps_v: tuple[float, Array] | None = None  # the last GPS velocity fix (t, v)
+        self._vo_prev: tuple[float, Array] | None = None  # the VO's last camera centre (t, p)
         self.checks = FrameChecks()
         if config.vo.enabled:
             self.vo = VisualOdometry(camera, config.vo)
@@ -99,16 +103,50 @@ class Frontend:
         if vf.status == "lost":
             self.lost += 1
         self.checks.vo(vf.status)
+        relative = vf.relative
+        if self._no_baseline(i, state, vf.world_T_cam) and relative is not None:
+            relative = None  # the estimator bridges the frame with telemetry
         pose = vf.world_T_cam
         if pose is None:
-            return FrameContext(frame, state, vf.relative)
+            return FrameContext(frame, state, relative)
         if self._offset is None:
             gps = tel.gps_enu[i]
             xy = gps[:2] if np.all(np.isfinite(gps[:2])) else np.zeros(2)
             self._offset = np.r_[xy - pose[:2, 3], 0.0]
         pose = pose.copy()
         pose[:3, 3] += self._offset
-        return FrameContext(frame, state, vf.relative, pose)
+        return FrameContext(frame, state, relative, pose)
+
+    def _no_baseline(self, i: int, state: CameraState, vo_pose: Array | None) -> bool:
+        """Whether row ``i`` is in a stretch without baseline (``FrameChecks.motion``: the
+        logged turn against the translation, at the distance to the ground the camera looks
+        at); when such a stretch ends the VO starts a new map (``VisualOdometry.restart``):
+        the old one holds the few points that stayed in view and seeds that never
+        triangulated.  The velocity is the last GPS velocity fix's (within 0.5 s), else the
+        VO's last step's."""
+        assert self.vo is not None
+        tel = self.telemetry
+        t = float(tel.times[i])
+        R = state.world_R_cam if bool(np.all(np.isfinite(tel.attitude[i]))) else None
+        h = float(tel.baro_alt[i])
+        depth = math.nan
+        if R is not None and math.isfinite(h):
+            depth = h / max(-float(R[2, 2]), 0.2)  # along the optical axis to level ground
+        fixes = tel.gps_velocity[i] if tel.gps_velocity else ()
+        if fixes and np.all(np.isfinite(fixes[-1].world_v[:2])):
+            self._gps_v = (fixes[-1].time, np.nan_to_num(fixes[-1].world_v))
+        v = None
+        if self._gps_v is not None and t - self._gps_v[0] <= 0.5:
+            v = self._gps_v[1]
+        elif vo_pose is not None and self._vo_prev is not None:
+            dt = max(t - self._vo_prev[0], 1e-3)
+            v = (vo_pose[:3, 3] - self._vo_prev[1]) / dt
+        self._vo_prev = None if vo_pose is None else (t, vo_pose[:3, 3].copy())
+        flag = self.checks.motion(t, R, v, depth)
+        if self._turning and not flag:
+            self.vo.restart()
+        self._turning = flag
+        return flag
 
     def faults(self) -> list[SensorFault]:
         """The frames' faults so far (:class:`~eyesky.frontend.frame_checks.FrameChecks`)."""

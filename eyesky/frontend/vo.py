@@ -19,7 +19,8 @@ Per frame (paper Sec. 3.2):
    a converged seed becomes a map point.
 
 **Initialisation**: FAST corners tracked by LK until their median disparity passes
-``init_min_parallax_deg`` (shift over focal length); then the essential matrix
+``init_min_parallax_deg`` (shift over focal length, the shift the logged attitude's turn
+explains taken off: a pure rotation triangulates nothing); then the essential matrix
 (``cv2.findEssentialMat`` + ``recoverPose``),
 triangulation, and the **metric scale from the barometer**: the camera's height above the
 robust (RANSAC) plane through the triangulated points equals the barometric height (the take-off
@@ -646,6 +647,13 @@ class VisualOdometry:
 
     # --- initialisation ---------------------------------------------------------------------
 
+    def restart(self) -> None:
+        """Forget the map and initialise again from the next frame (the last camera centre is
+        kept as the new map's origin): after a stretch without baseline (a hover while
+        turning) the map holds only the few points that stayed in view, and its seeds could
+        not triangulate."""
+        self._lose()
+
     def _lose(self) -> None:
         if self._prev_T is not None:
             self._last_world_p = self._prev_T[:3, 3].copy()
@@ -682,13 +690,30 @@ class VisualOdometry:
         if n < c.init_min_inliers or st.frames > c.init_max_frames:
             self._init = None
             return self._initialise(gray, world_R_cam, baro_alt)
-        disparity = float(np.median(np.linalg.norm(st.uv - st.uv0, axis=1)))
-        if disparity / self.camera.fx < math.radians(c.init_min_parallax_deg):
+        if self._parallax(st, world_R_cam) < math.radians(c.init_min_parallax_deg):
             return VoFrame(None, VoStatus.INIT, False, n, None)
         out = self._two_view(gray, world_R_cam, baro_alt)
         if out is None:
             return VoFrame(None, VoStatus.INIT, False, n, None)
         return out
+
+    def _parallax(self, st: _InitTracks, world_R_cam: Array | None) -> float:
+        """The init tracks' median shift since the first frame that translation made [rad].
+
+        A turn shifts every corner too, but a turn alone triangulates nothing (the essential
+        matrix of a pure rotation is degenerate: a hovering drone that yaws would start a map
+        of noise): with both attitudes the shift a pure rotation ``cam1_R_cam0`` would give,
+        ``π(R · K⁻¹ u0)``, is taken off first.  Without them, the raw shift (shift / focal
+        length)."""
+        cam = self.camera
+        if st.world_R_cam0 is None or world_R_cam is None:
+            return float(np.median(np.linalg.norm(st.uv - st.uv0, axis=1))) / cam.fx
+        f1 = cam.rays(st.uv0) @ (world_R_cam.T @ st.world_R_cam0).T
+        ahead = f1[:, 2] > 1e-3
+        if not ahead.any():
+            return 0.0
+        rotated = cam.project(f1[ahead])
+        return float(np.median(np.linalg.norm(st.uv[ahead] - rotated, axis=1))) / cam.fx
 
     def _two_view(
         self, gray: np.ndarray, world_R_cam: Array | None, baro_alt: float | None

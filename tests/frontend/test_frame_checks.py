@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 
 from eyesky.frontend.frame_checks import FrameChecks
 
@@ -50,3 +51,39 @@ def test_a_still_camera_is_not_frozen_and_a_steady_flight_has_no_fault(rng) -> N
         checks.image(_textured(rng, 0))
         checks.vo("ok")
     assert checks.faults(np.arange(30) / FPS) == []
+
+
+def _yawed(yaw_deg: float) -> np.ndarray:
+    """world_R_cam of a camera 45 deg down, its heading turned by ``yaw_deg`` (ENU, optical)."""
+    y, p = np.radians(yaw_deg), np.radians(45.0)
+    fwd = np.array([np.sin(y) * np.cos(p), np.cos(y) * np.cos(p), -np.sin(p)])
+    right = np.array([np.cos(y), -np.sin(y), 0.0])
+    return np.column_stack([right, np.cross(fwd, right), fwd])
+
+
+def _no_baseline(speed: float, yaw_rate: float, depth: float = 35.0, fps: float = 30.0):
+    """The no_baseline stretches of 4 s flown at ``speed`` [m/s] turning at ``yaw_rate``
+    [deg/s] for 2 s from 1 s, then straight on at 2 m/s."""
+    checks = FrameChecks()
+    n = int(6 * fps)
+    times = np.arange(n) / fps
+    for t in times:
+        v = np.array([speed if t < 4.0 else 2.0, 0.0, 0.0])
+        yaw = yaw_rate * (min(max(t, 1.0), 3.0) - 1.0)
+        checks.motion(float(t), _yawed(yaw), v, depth)
+    return [f for f in checks.faults(times) if f.kind == "no_baseline"]
+
+
+def test_a_hover_while_yawing_has_no_baseline_until_it_flies_on() -> None:
+    (f,) = _no_baseline(speed=0.0, yaw_rate=20.0)
+    assert f.sensor == "camera" and "turning without moving" in f.detail
+    # from the first second that turned 5 deg (0.25 s into the turn, the window full at 1 s)
+    # to the second after the flight resumes at 4 s that moved 1 deg at 35 m (0.6 m)
+    assert f.start_s == pytest.approx(1.25, abs=0.05)
+    assert 4.0 < f.end_s < 4.5
+
+
+def test_a_turn_in_flight_or_a_still_hover_has_baseline() -> None:
+    assert _no_baseline(speed=2.0, yaw_rate=30.0) == []  # 3.3 deg of parallax a second
+    assert _no_baseline(speed=0.0, yaw_rate=0.0) == []  # nothing new comes into view
+    assert _no_baseline(speed=0.0, yaw_rate=20.0, depth=float("nan")) == []  # unknown

@@ -200,6 +200,38 @@ def test_euroc_static_two_view_init_does_not_start_without_parallax(euroc):
     assert all(o.n_tracked > 100 for o in outs)  # the corners are tracked, just not moving
 
 
+def test_two_view_init_does_not_start_on_a_pure_rotation(rng, monkeypatch):
+    """A camera turning in place (a hovering drone yawing): every corner shifts, by up to 4x
+    the init threshold, but the turn the attitude explains is taken off and no two-view
+    start is tried on it (an essential matrix of a pure rotation is degenerate)."""
+    img = _textured(rng)
+    cam = Camera(640, 480, 500.0, 500.0, 319.5, 239.5)
+    world_R_cam0 = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # level
+    tried = []
+    two_view = VisualOdometry._two_view
+    monkeypatch.setattr(
+        VisualOdometry, "_two_view", lambda self, *a: tried.append(1) or two_view(self, *a)
+    )
+    vo = VisualOdometry(cam)
+    shifts = []
+    for k in range(40):
+        yaw = np.radians(0.25 * k)  # about the camera's y axis: the image pans
+        cam_R_cam0 = np.array(
+            [[np.cos(yaw), 0.0, -np.sin(yaw)], [0.0, 1.0, 0.0], [np.sin(yaw), 0.0, np.cos(yaw)]]
+        )
+        H = cam.K @ cam_R_cam0 @ np.linalg.inv(cam.K)
+        frame = cv2.warpPerspective(img, H, (640, 480), borderMode=cv2.BORDER_REFLECT)
+        out = vo.track(frame, k / 30.0, world_R_cam0 @ cam_R_cam0.T, baro_alt=10.0)
+        assert out.status == "init" and out.relative is None, k
+        shifts.append(
+            np.degrees(
+                np.arctan(np.linalg.norm(_apply_h(H, [[319.5, 239.5]]) - [319.5, 239.5]) / cam.fx)
+            )
+        )
+    assert max(shifts) > 4 * VoConfig().init_min_parallax_deg
+    assert tried == []
+
+
 # --- failure handling ----------------------------------------------------------------------
 
 

@@ -182,3 +182,23 @@ def test_clock_offset_corrected_by_the_camera_triggers(clean: Path, tmp_path: Pa
     assert "not corrected" in f.detail
     late = frame_telemetry(fl, FRAMES, FPS)
     assert np.max(np.abs(late.baro_alt - truth.baro_alt)) > 0.1  # read 0.5 s late
+
+
+def test_pure_rotation_is_no_baseline_and_its_vo_steps_are_not_used(tmp_path: Path) -> None:
+    """A hover while yawing 60 deg away and back: reported as the camera's no_baseline, and
+    the frames in it reach the estimator without a VO step (telemetry bridges them)."""
+    flight = tmp_path / "flight"
+    fault = Fault("pure_rotation", 1.5, 2.0)
+    simulate_flight(flight, "grass", seed=5, frames=150, width=W, height=H, faults=[fault])
+    out = tmp_path / "run"
+    run_flight(flight, out)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "complete"
+    (f,) = [f for f in _faults(s, "camera") if f["kind"] == "no_baseline"]
+    # from a second into the hover's first 5 deg of turn to the flight resuming after it
+    assert fault.start_s < f["start_s"] < fault.start_s + 1.0
+    assert fault.end_s - 0.5 < f["end_s"] < fault.end_s + 1.0
+    rows = [json.loads(x) for x in (out / "measurements.jsonl").read_text().splitlines()]
+    inside = [r for r in rows if f["start_s"] <= r["time"] <= f["end_s"]]
+    assert len(inside) > 20 and all(r["vo"] is None for r in inside)
+    assert any(r["vo"] is not None for r in rows if r["time"] > f["end_s"] + 0.5)
