@@ -42,6 +42,13 @@ from eyesky.records import (
 
 __all__ = ["FrameContext", "Frontend"]
 
+#: tracked frames after a VO (re)start over which its scale is checked against the GPS speed
+SCALE_CHECK_FRAMES = 15
+#: a map off the GPS distance by more than this fraction is rescaled ...
+SCALE_CHECK_TOLERANCE = 0.05
+#: [m] ... where the GPS flew at least this far in those frames (the fixes' 0.1 m/s noise)
+SCALE_CHECK_MIN_M = 0.5
+
 
 @dataclass(frozen=True)
 class FrameContext:
@@ -73,6 +80,10 @@ class Frontend:
         self._offset: Array | None = None
         self._turning = False  # in a stretch without baseline (FrameChecks.motion)
         self._gps_v: tuple[float, Array] | None = None  # the last GPS velocity fix (t, v)
+        # a new map's scale check: [GPS distance, VO distance, frames] (None: none running)
+        self._scale: list[float] | None = None
+        self._fps = 1.0 / float(np.median(np.diff(telemetry.times))) if len(telemetry) > 1 else 30.0
+        self.rescaled: list[float] = []  # the scale factors the checks applied
         self._vo_prev: tuple[float, Array] | None = None  # the VO's last camera centre (t, p)
         self.checks = FrameChecks()
         if config.vo.enabled:
@@ -106,6 +117,7 @@ class Frontend:
         relative = vf.relative
         if self._no_baseline(i, state, vf.world_T_cam) and relative is not None:
             relative = None  # the estimator bridges the frame with telemetry
+        self._check_scale(i, vf.status, vf.relative)
         pose = vf.world_T_cam
         if pose is None:
             return FrameContext(frame, state, relative)
@@ -116,6 +128,17 @@ class Frontend:
         pose = pose.copy()
         pose[:3, 3] += self._offset
         return FrameContext(frame, state, relative, pose)
+
+    def _velocity(self, i: int) -> Array | None:
+        """The camera's velocity at row ``i`` from the last GPS velocity fix (at most 0.5 s
+        old; its vertical 0 where the log has none) [m/s], or None."""
+        tel = self.telemetry
+        fixes = tel.gps_velocity[i] if tel.gps_velocity else ()
+        if fixes and np.all(np.isfinite(fixes[-1].world_v[:2])):
+            self._gps_v = (fixes[-1].time, np.nan_to_num(fixes[-1].world_v))
+        if self._gps_v is not None and float(tel.times[i]) - self._gps_v[0] <= 0.5:
+            return self._gps_v[1]
+        return None
 
     def _no_baseline(self, i: int, state: CameraState, vo_pose: Array | None) -> bool:
         """Whether row ``i`` is in a stretch without baseline (``FrameChecks.motion``: the
@@ -132,13 +155,8 @@ class Frontend:
         depth = math.nan
         if R is not None and math.isfinite(h):
             depth = h / max(-float(R[2, 2]), 0.2)  # along the optical axis to level ground
-        fixes = tel.gps_velocity[i] if tel.gps_velocity else ()
-        if fixes and np.all(np.isfinite(fixes[-1].world_v[:2])):
-            self._gps_v = (fixes[-1].time, np.nan_to_num(fixes[-1].world_v))
-        v = None
-        if self._gps_v is not None and t - self._gps_v[0] <= 0.5:
-            v = self._gps_v[1]
-        elif vo_pose is not None and self._vo_prev is not None:
+        v = self._velocity(i)
+        if v is None and vo_pose is not None and self._vo_prev is not None:
             dt = max(t - self._vo_prev[0], 1e-3)
             v = (vo_pose[:3, 3] - self._vo_prev[1]) / dt
         self._vo_prev = None if vo_pose is None else (t, vo_pose[:3, 3].copy())
@@ -147,6 +165,38 @@ class Frontend:
             self.vo.restart()
         self._turning = flag
         return flag
+
+    def _check_scale(self, i: int, status: str, relative: RelativePose | None) -> None:
+        """After each VO (re)start, its map's scale against the GPS speed: over the first
+        :data:`SCALE_CHECK_FRAMES` tracked frames, the distance the GPS velocity fixes fly
+        against the VO's steps.  The two-view start takes its scale from the barometer and
+        the densest height among its points, which is the take-off ground only where the
+        view is level with it: a start over raised ground (after a white-out, a stretch
+        without texture) made the map 10-15 % too large, and with it every later ground
+        plane metres off.  Off by more than :data:`SCALE_CHECK_TOLERANCE` with at least
+        :data:`SCALE_CHECK_MIN_M` flown, the map is rescaled (``VisualOdometry.rescale``).
+        Until the check ends no ground planes are made (their window would mix scales)."""
+        assert self.vo is not None
+        if status != "ok":
+            self._scale = [0.0, 0.0, 0]  # initialising: the new map is to be checked
+            return
+        if self._scale is None or relative is None:
+            return
+        v = self._velocity(i)
+        dt = 1.0 / self._fps
+        if v is not None:
+            self._scale[0] += float(np.linalg.norm(v)) * dt
+            self._scale[1] += float(np.linalg.norm(relative.prev_T_cur[:3, 3]))
+        self._scale[2] += 1
+        if self._scale[2] < SCALE_CHECK_FRAMES:
+            return
+        gps_m, vo_m, _ = self._scale
+        self._scale = None
+        if gps_m >= SCALE_CHECK_MIN_M and vo_m > 0:
+            r = gps_m / vo_m
+            if abs(r - 1.0) > SCALE_CHECK_TOLERANCE:
+                self.vo.rescale(r)
+                self.rescaled.append(r)
 
     def faults(self) -> list[SensorFault]:
         """The frames' faults so far (:class:`~eyesky.frontend.frame_checks.FrameChecks`)."""
@@ -161,7 +211,8 @@ class Frontend:
         points = None
         if self.vo is not None and ctx.vo_pose is not None and self._offset is not None:
             points = self.vo.map_points + self._offset
-        obs = self.ground_estimator.observe(image, ctx.vo_pose, boxes, points)[0]
+        pose = None if self._scale is not None else ctx.vo_pose  # a scale being checked
+        obs = self.ground_estimator.observe(image, pose, boxes, points)[0]
         return dataclasses.replace(ctx, ground=obs)
 
     def regions(self, world_T_cam: Array | None, boxes: Boxes) -> np.ndarray:

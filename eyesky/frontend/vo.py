@@ -963,8 +963,18 @@ class VisualOdometry:
         r = float(np.median(self._scale_ratios))
         if abs(r - 1.0) < c.scale_tolerance:
             return world_T_cam
-        s = 1.0 + c.scale_gain * (r - 1.0)
-        o = world_T_cam[:3, 3].copy()
+        self._rescale(1.0 + c.scale_gain * (r - 1.0), world_T_cam[:3, 3])
+        return world_T_cam
+
+    def rescale(self, s: float) -> None:
+        """Multiply the map's scale by ``s`` about the current camera (its metric scale found
+        off by ``1 / s``, e.g. against the GPS speed after a re-initialisation); the poses
+        reported from the next frame on are at the new scale."""
+        if self._prev_T is None or not (math.isfinite(s) and s > 0):
+            return
+        self._rescale(s, self._prev_T[:3, 3].copy())
+
+    def _rescale(self, s: float, o: Array) -> None:
         for T in self._kf_poses:
             T[:3, 3] = o + s * (T[:3, 3] - o)
         self._feat.filt.mu /= s
@@ -973,7 +983,6 @@ class VisualOdometry:
         self._velocity[:3, 3] *= s
         self._scale_ratios = [x / s for x in self._scale_ratios]
         self.scale_corrections.append(s)
-        return world_T_cam
 
     def _lost(self, why: str) -> VoFrame:
         logger.info("VO lost (%s): re-initialising", why)
