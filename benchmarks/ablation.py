@@ -10,7 +10,8 @@ Variants: ``flat`` (the paper's Det+Flat_Ground_Asmp, the baseline), ``default``
 default with one change undone — ``no_yaw_bias``, ``no_gps_velocity``, ``no_extent`` (the
 paper's point footpoint), ``box_0.03`` (the former footpoint noise), ``no_gps_bias``
 (GPS as white noise), ``joint_coupling`` (objects informing the camera and the ground),
-``terrain_continuity`` (neighbouring cells continue each other) — and ``old`` (the first four
+``terrain_continuity`` (neighbouring cells continue each other), ``semidense`` /
+``semidense_all`` (semi-dense ground depth over the image on) — and ``old`` (the first four
 undone); ``offline`` runs the default configuration with ``--offline`` (the whole flight at
 once).  Each row also has ``cover95``, the share of matched estimates whose true position lies
 inside their own 95 % horizontal ellipse (honest: about 0.95), and a table per flight ends the
@@ -52,16 +53,28 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "joint_coupling": {"estimator": {"object_coupling": "joint"}},
     # The terrain's continuity between neighbouring cells on (off by default).
     "terrain_continuity": {"estimator": {"terrain_continuity": True}},
+    # Semi-dense ground depth over the whole image (issue 11): planes for the cells under the
+    # boxes from it too, and (``_all``) an observation for every cell with a plane.
+    "semidense": {"frontend": {"ground": {"semidense": {"enabled": True}}}},
+    "semidense_all": {
+        "frontend": {"ground": {"semidense": {"enabled": True, "observe_all": True}}}
+    },
 }
 FIGURES = ("rel", "abs", "abs_level", "abs_raised", "camera", "cover95")
 # Variants that are another way of running, not another configuration.
 OFFLINE = {"offline": {}}  # the default configuration, the whole flight at once (--offline)
 
 
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``over``'s values, nested sections merged (not replaced)."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+    return out
+
+
 def _config(over: dict[str, Any]) -> PipelineConfig:
-    d = to_dict(PipelineConfig())
-    for section, values in over.items():
-        d[section] = {**d[section], **values}
+    d = _merge(to_dict(PipelineConfig()), over)
     return from_dict(PipelineConfig, d, "benchmarks.ablation")
 
 

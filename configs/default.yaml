@@ -74,6 +74,25 @@ frontend:                # images -> camera motion and ground planes (eyesky/fro
       converge_ratio: 50.0  # a depth is accepted when sigma_rho < rho_range / this ...
       min_measurements: 2   # ... and at least this many frames measured it
       propagation_passes: 2  # PatchMatch-style passes trying the neighbours' depths
+    semidense:           # semi-dense ground depth over the whole image (ground.py, paper
+                         #   Sec. 3.3): ZNCC on a sparse pixel grid, object boxes masked out,
+                         #   so cells far from the boxes and the drone get planes too
+      enabled: false     # off: see issue 11's notes for the measured effect
+      every: 10          # search depth every this many frames (amortises the cost)
+      grid: [16, 24]     # rows (even in distance along the ground), columns of pixels
+      offsets: [15, 30, 45, 60, 90]  # earlier frames each depth is searched in (far ground
+                                     #   needs metres of baseline; the drones fly ~2 m/s)
+      height_band_m: 10.0    # search only where the ray is within +-this of the take-off
+                             #   ground (z = 0) [m]: a shorter segment, fewer samples
+      box_margin: 0.25   # object boxes grown by this fraction of their size each side
+      max_rel_sigma: 0.15  # depths with sigma_d / d above this are not used
+      converge_ratio: 10.0 # depth filter converged when sigma_rho < rho_hi / this (the band
+                           #   is narrow; max_rel_sigma decides what is kept)
+      ransac_rel_threshold: 0.005  # plane inliers within this fraction of the median depth
+      min_points: 50     # points a cell with semi-dense points needs (39 tilted a flat cell 3.4 deg)
+      keep_frames: 90    # frames a cell keeps its semi-dense points (the terrain is static)
+      observe_all: false # true: a plane observation for every cell with a plane; false: only
+                         #   cells under this frame's boxes (all planes still steer ray_cast)
 
 tracker:                 # which tracker eyesky run uses, and the IoU tracker (eyesky/tracking/)
   method: tnt            # tnt: the TrackletNet Tracker (eyesky/tracking/tnt.py, settings under

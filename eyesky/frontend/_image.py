@@ -7,6 +7,8 @@ import numpy as np
 
 from eyesky.records import Array
 
+_REMAP_MAX = 32767  # SHRT_MAX: cv2.remap's limit on the map's rows and columns
+
 
 def patch_offsets(size: int) -> Array:
     """(size², 2) pixel offsets of a square patch centred on its point."""
@@ -19,6 +21,13 @@ def sample(img: np.ndarray, x: Array, y: Array, outside: float | None = None) ->
     """Bilinear samples of ``img`` at float coordinates (any equal shapes); outside the image
     the border pixel is repeated, or ``outside`` is returned when given."""
     border = cv2.BORDER_REPLICATE if outside is None else cv2.BORDER_CONSTANT
+    if x.ndim == 2 and len(x) >= _REMAP_MAX:  # cv2.remap maps fewer than 2^15 rows at once
+        return np.concatenate(
+            [
+                sample(img, x[i : i + _REMAP_MAX - 1], y[i : i + _REMAP_MAX - 1], outside)
+                for i in range(0, len(x), _REMAP_MAX - 1)
+            ]
+        )
     return cv2.remap(
         img,
         x.astype(np.float32),

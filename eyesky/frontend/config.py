@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 from eyesky._validate import at_least, fraction, in_range, non_negative, positive
 
-__all__ = ["DepthConfig", "FrontendConfig", "GroundConfig", "VoConfig"]
+__all__ = ["DepthConfig", "FrontendConfig", "GroundConfig", "SemiDenseConfig", "VoConfig"]
 
 
 @dataclass(frozen=True)
@@ -126,6 +126,54 @@ class DepthConfig:
 
 
 @dataclass(frozen=True)
+class SemiDenseConfig:
+    """Semi-dense ground depth over the whole image (:mod:`eyesky.frontend.ground`, paper
+    Sec. 3.3): ZNCC epipolar search on a sparse grid of pixels, object boxes masked out, so
+    ground cells far from the boxes and the drone get planes too.  The points of a cell are
+    kept ``keep_frames`` frames (the terrain does not move) and fitted with the cell's other
+    points (robust plane, covariance from the inliers' scatter, the same floors)."""
+
+    enabled: bool = False
+    every: int = 10  # search depth every this many frames (amortises the cost)
+    # Rows, columns of pixels: columns even across the image, rows even in distance along the
+    # ground (a far cell is a few pixels tall).
+    grid: tuple[int, int] = (16, 24)
+    # Earlier frames each depth is searched in: far ground needs baselines of metres, and the
+    # simulated drones fly 2 m/s.
+    offsets: tuple[int, ...] = (15, 30, 45, 60, 90)
+    # Depths are searched only where the ray meets the band of heights ±height_band_m about
+    # the take-off ground (z = 0), not over depth_min..depth_max: a shorter segment, fewer
+    # samples, fewer ambiguous matches.
+    height_band_m: float = 10.0
+    box_margin: float = 0.25  # boxes are grown by this fraction of their size each side
+    max_rel_sigma: float = 0.15  # depths with σ_d / d above this are not used
+    # The depth filter's convergence (σ_ρ < ρ_hi / this): the band is narrow, so ρ_hi is no
+    # outlier range as 1/depth_min is; max_rel_sigma decides which depths are kept.
+    converge_ratio: float = 10.0
+    # A cell holding semi-dense points takes plane inliers within this fraction of the
+    # points' median depth (at least GroundConfig's); 0.01 kept tilted planes on the flat field.
+    ransac_rel_threshold: float = 0.005
+    # ... and needs this many points (at least GroundConfig's min_points): a 12 m cell from
+    # 39 points tilted 3.4° on the simulated flat field (0.7 m at its corner).
+    min_points: int = 50
+    keep_frames: int = 90  # frames a cell keeps its semi-dense points
+    # Emit a plane observation for every cell with a plane (all) or only for cells under
+    # this frame's boxes (boxes); the planes of all cells still steer the ray casting.
+    observe_all: bool = False
+
+    def __post_init__(self) -> None:
+        at_least(self, "every", 1)
+        at_least(self, "keep_frames", 1)
+        at_least(self, "min_points", 3)
+        if len(self.grid) != 2 or any(isinstance(g, bool) or g < 1 for g in self.grid):
+            raise ValueError(f"grid must be two counts >= 1 (rows, columns), got {self.grid}")
+        if not self.offsets or any(isinstance(o, bool) or o < 1 for o in self.offsets):
+            raise ValueError(f"offsets must be a non-empty list of frames >= 1, got {self.offsets}")
+        positive(self, "height_band_m", "max_rel_sigma", "converge_ratio")
+        non_negative(self, "box_margin", "ransac_rel_threshold")
+
+
+@dataclass(frozen=True)
 class GroundConfig:
     """Ground-plane estimation settings (:mod:`eyesky.frontend.ground`).  ``enabled``:
     ``eyesky run`` estimates ground planes (needs the VO; the estimator ignores it)."""
@@ -163,6 +211,7 @@ class GroundConfig:
     sigma_height_floor: float = 0.3
     seed: int = 0
     depth: DepthConfig = field(default_factory=DepthConfig)
+    semidense: SemiDenseConfig = field(default_factory=SemiDenseConfig)
 
     def __post_init__(self) -> None:
         for name in ("window", "every", "ransac_iters"):

@@ -94,10 +94,14 @@ def epipolar_search(
     other_T_ref: Array,
     uv: Array,
     config: DepthConfig | None = None,
+    rho_bounds: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array, Array]:
     """Best depth of each reference pixel along its epipolar line in ``other``.
 
     ``ref``, ``other``: float32 grey images; ``other_T_ref``: (4, 4); ``uv``: (N, 2) pixels.
+    ``rho_bounds``: per pixel ``(ρ_lo, ρ_hi)`` (N,), (N,) [1/m] along the unit bearing, the
+    segment searched instead of ``[1/depth_max, 1/depth_min]`` (a prior on where the ground
+    can be shortens the segment, so fewer samples cover it at the same pixel spacing).
     Returns the inverse depth along the unit bearing ρ (N,) [1/m] (NaN where no sample scored
     ``zncc_min`` or the segment is shorter than ``min_parallax_px``), its variance (N,) and
     the best ZNCC (N,).
@@ -112,14 +116,21 @@ def epipolar_search(
     best_sc = np.full(n, -1.0)
     if n == 0:
         return rho_out, var_out, best_sc
+    if rho_bounds is None:
+        rho_lo = np.full(n, 1.0 / c.depth_max)
+        rho_hi = np.full(n, 1.0 / c.depth_min)
+    else:
+        rho_lo, rho_hi = (np.asarray(b, float).reshape(n) for b in rho_bounds)
     # The segment's length in pixels: a search with no parallax measures nothing.
-    near = camera.project(transform(other_T_ref, rays * c.depth_min))
-    far = camera.project(transform(other_T_ref, rays * c.depth_max))
+    near = camera.project(transform(other_T_ref, rays / rho_hi[:, None]))
+    far = camera.project(transform(other_T_ref, rays / rho_lo[:, None]))
     seg = np.linalg.norm(near - far, axis=1)
-    rho_lo, rho_hi = 1.0 / c.depth_max, 1.0 / c.depth_min
     # Enough samples that neighbours are ≤ ~1 px apart, capped.
     s = int(min(max(c.n_samples, np.nanmax(seg) if np.isfinite(seg).any() else 0), 4 * c.n_samples))
-    rho = np.linspace(rho_lo, rho_hi, s)[None, :].repeat(n, axis=0)
+    if rho_bounds is None:  # one segment for all pixels
+        rho = np.linspace(rho_lo[0], rho_hi[0], s)[None, :].repeat(n, axis=0)
+    else:
+        rho = rho_lo[:, None] + (rho_hi - rho_lo)[:, None] * np.linspace(0.0, 1.0, s)[None, :]
     sc = _scores(ref_patch, other, camera, other_T_ref, rays, rho, offs)
     k = np.argmax(sc, axis=1)
     best_sc = sc[np.arange(n), k]
@@ -152,22 +163,33 @@ def patch_depths(
     uv: Array,
     grid_shape: tuple[int, int] | None = None,
     config: DepthConfig | None = None,
+    rho_bounds: tuple[Array, Array] | None = None,
 ) -> DepthResult:
     """Depths of reference pixels from a window of other frames, filtered and propagated.
 
     ``ref``: grey image (uint8 or float32) of the reference frame; ``others``: (image,
     ``other_T_ref`` (4, 4)) of the window's other frames; ``uv``: (N, 2) reference pixels,
-    row-major on a grid of ``grid_shape`` (rows, cols) when propagation is wanted.
+    row-major on a grid of ``grid_shape`` (rows, cols) when propagation is wanted;
+    ``rho_bounds``: per-pixel search segments (:func:`epipolar_search`), which also set each
+    depth filter's outlier range (``ρ_hi``, as ``1/depth_min`` does without them).
     """
     c = config or DepthConfig()
     n = len(uv)
     ref32 = np.asarray(ref, np.float32)
     others32 = [(np.asarray(img, np.float32), T) for img, T in others]
     rays = camera.rays(uv) if n else np.zeros((0, 3))
-    seeds = Seeds.new(np.full(n, math.sqrt(c.depth_min * c.depth_max)), np.full(n, c.depth_min))
+    if rho_bounds is None:
+        d_min = np.full(n, c.depth_min)
+        d_mid = np.full(n, math.sqrt(c.depth_min * c.depth_max))
+    else:
+        lo, hi = (np.asarray(b, float).reshape(n) for b in rho_bounds)
+        if np.any(~(lo > 0)) or np.any(~(hi > lo)):
+            raise ValueError("rho_bounds must satisfy 0 < rho_lo < rho_hi for every pixel")
+        d_min, d_mid = 1.0 / hi, 1.0 / np.sqrt(lo * hi)
+    seeds = Seeds.new(d_mid, d_min)
     n_meas = np.zeros(n, int)
     for img, T in others32:
-        rho, var, _ = epipolar_search(ref32, img, camera, T, uv, c)
+        rho, var, _ = epipolar_search(ref32, img, camera, T, uv, c, rho_bounds)
         m = np.isfinite(rho)
         # A seed starts at its first measurement (a pair of frames then gives a depth); the
         # later ones update it through the mixture model, and outliers lower a/(a+b).

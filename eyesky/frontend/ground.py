@@ -16,10 +16,19 @@ Per frame (every ``every`` frames):
    the same least squares).  The covariance comes from the inliers' scatter.  The plane is
    reported in the current camera's optical frame as a :class:`GroundObservation`: the
    up-normal ``cam_n`` (towards the camera) and the camera's height above the plane.
+
+**Semi-dense depth** (``semidense.enabled``; every ``semidense.every`` frames): the same
+ZNCC epipolar search on a sparse grid over the whole image (shifted by half a step between
+searches, so a cell's points interleave), object boxes masked out, each pixel searched only
+where its ray is within ``±height_band_m`` of the take-off ground.  Its points are binned
+into the cells and kept ``keep_frames`` frames (the ground does not move), so cells 40-100 m
+out, where no box patch is more than a few pixels tall, get planes; the planes of every cell
+then steer the ray casting, and (``observe_all``) may all be observed.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -28,7 +37,7 @@ import numpy as np
 
 from eyesky.frontend._geometry import inv_T, transform
 from eyesky.frontend._plane import fit_plane
-from eyesky.frontend.config import GroundConfig
+from eyesky.frontend.config import GroundConfig, SemiDenseConfig
 from eyesky.frontend.depth import patch_depths
 from eyesky.frontend.vo import to_gray
 from eyesky.records import Array, Boxes, Camera, GroundObservation
@@ -85,8 +94,15 @@ class GroundEstimator:
     def __init__(self, camera: Camera, config: GroundConfig | None = None) -> None:
         self.camera = camera
         self.config = config or GroundConfig()
-        self._frames: deque[_Frame] = deque(maxlen=max(self.config.offsets) + 1)
+        sd = self.config.semidense
+        span = max(self.config.offsets) + 1
+        if sd.enabled:
+            span = max(span, max(sd.offsets) + 1)
+        self._frames: deque[_Frame] = deque(maxlen=span)
         self._points: dict[int, deque[tuple[int, Array]]] = {}
+        self._sd_points: dict[int, deque[tuple[int, Array]]] = {}  # region -> semi-dense
+        self._sd_calls = 0
+        self.semidense_timing_s = 0.0  # of timing_s: the semi-dense search and its fits
         self._k = -1
         self._rng = np.random.default_rng(self.config.seed)
         self._map_cells: dict[int, Array] = {}  # region -> the VO map points in it (world)
@@ -196,12 +212,24 @@ class GroundEstimator:
         self._frames.append(_Frame(gray, T.copy(), self._k))
         c = self.config
         use_map = c.map_points and map_points is not None and len(map_points) > 0
-        if self._k % c.every or (len(boxes) == 0 and not use_map):
+        use_sd = c.semidense.enabled and self._k % c.semidense.every == 0
+        boxes_due = self._k % c.every == 0 and (len(boxes) > 0 or use_map)
+        if not (boxes_due or use_sd):
             return (), regions
         tic = time.perf_counter()
+        by_index = {f.index: f for f in self._frames}
+        sd_cells: set[int] = set()
+        if use_sd:
+            sd_cells = self._semidense(gray, T, boxes, by_index)
+            self.semidense_timing_s += time.perf_counter() - tic
+        if not boxes_due:  # the semi-dense cells' planes only (the ray casting uses them)
+            obs = [self._plane(r, T) for r in sorted(sd_cells)]
+            self.timing_s += time.perf_counter() - tic
+            if not c.semidense.observe_all:
+                return (), regions
+            return tuple(g for g in obs if g is not None), regions
         if use_map:
             self._add_map_points(T, map_points, boxes)
-        by_index = {f.index: f for f in self._frames}
         others = []
         for o in c.offsets:
             f = by_index.get(self._k - o)
@@ -236,16 +264,118 @@ class GroundEstimator:
             while store and store[0][0] <= self._k - c.window:
                 store.popleft()
         obs = []
-        for r in sorted(set(int(x) for x in regions if x != 0) | set(self._map_cells)):
+        observed = set(int(x) for x in regions if x != 0) | set(self._map_cells)
+        if c.semidense.observe_all:
+            observed |= sd_cells
+        for r in sorted(observed | sd_cells):
             g = self._plane(r, T)
-            if g is not None:
+            if g is not None and r in observed:
                 obs.append(g)
         self.timing_s += time.perf_counter() - tic
         return tuple(obs), regions
 
+    def semidense_pixels(self, world_T_cam: Array, boxes: Boxes) -> tuple[Array, Array, Array]:
+        """The semi-dense search's pixels for one frame: ``(uv (M, 2), ρ_lo (M,), ρ_hi (M,))``.
+
+        A grid of ``semidense.grid`` over the image (shifted by half a step on alternate
+        searches), less the pixels in an object's box grown by ``box_margin``, less those
+        whose ray does not meet the band ``|z| ≤ height_band_m`` of the take-off ground within
+        ``max_range``; the bounds are the inverse distances along the ray to the band's far
+        and near side."""
+        sd = self.config.semidense
+        cam = self.camera
+        rows, cols = sd.grid
+        m = self.config.depth.patch / 2.0 + 1.0
+        # A new sub-step shift at each search (golden-ratio sequence), so a cell's points
+        # from successive searches interleave instead of repeating the same pixels.
+        jx = (self._sd_calls * 0.6180339887) % 1.0
+        jy = (self._sd_calls * 0.7548776662) % 1.0
+        xs = m + (np.arange(cols) + jx) * (cam.width - 1 - 2 * m) / cols
+        ys = self._ground_rows(world_T_cam, rows, jy, m)
+        X, Y = np.meshgrid(xs, ys)
+        uv = np.c_[X.ravel(), Y.ravel()]
+        if len(boxes):
+            b = boxes.ltwh
+            gx, gy = sd.box_margin * b[:, 2], sd.box_margin * b[:, 3]
+            inside = (uv[:, None, 0] >= b[None, :, 0] - gx) & (
+                uv[:, None, 0] <= b[None, :, 0] + b[None, :, 2] + gx
+            )
+            inside &= (uv[:, None, 1] >= b[None, :, 1] - gy) & (
+                uv[:, None, 1] <= b[None, :, 1] + b[None, :, 3] + gy
+            )
+            uv = uv[~inside.any(axis=1)]
+        d = cam.rays(uv) @ world_T_cam[:3, :3].T
+        down = -d[:, 2]
+        z = float(world_T_cam[2, 3])
+        hb = sd.height_band_m
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_near = np.maximum((z - hb) / down, self.config.depth.depth_min)
+            t_far = np.minimum((z + hb) / down, self.config.max_range)
+        ok = (down > 1e-3) & (t_near < t_far) & (t_near < self.config.max_range)
+        return uv[ok], 1.0 / t_far[ok], 1.0 / t_near[ok]
+
+    def _ground_rows(self, world_T_cam: Array, rows: int, jitter: float, margin: float) -> Array:
+        """``rows`` image rows spaced evenly in distance along the flat ground (z = 0) under
+        the image's centre column, out to ``max_range`` (a far cell is a few pixels tall: rows
+        even in the image would leave it no points); even in the image where the centre column
+        does not see the ground."""
+        cam = self.camera
+        v = np.arange(margin, cam.height - margin, 1.0)
+        d = cam.rays(np.c_[np.full(len(v), cam.cx), v]) @ world_T_cam[:3, :3].T
+        z = float(world_T_cam[2, 3])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(d[:, 2] < -1e-3, z / -d[:, 2] * np.hypot(d[:, 0], d[:, 1]), np.inf)
+        ok = np.isfinite(r) & (r < self.config.max_range)
+        if z <= 0 or ok.sum() < 2 or np.any(np.diff(r[ok]) > 0):
+            return margin + (np.arange(rows) + jitter) * (cam.height - 1 - 2 * margin) / rows
+        rv, vv = r[ok][::-1], v[ok][::-1]  # distance falls down the image: increasing order
+        want = rv[0] + (np.arange(rows) + jitter) * (rv[-1] - rv[0]) / rows
+        return np.interp(want, rv, vv)
+
+    def _semidense(
+        self, gray: np.ndarray, T: Array, boxes: Boxes, by_index: dict[int, _Frame]
+    ) -> set[int]:
+        """Search the semi-dense grid's depths, bin the points into the cells; the cells that
+        hold semi-dense points now."""
+        c = self.config
+        sd: SemiDenseConfig = c.semidense
+        others = []
+        for o in sd.offsets:
+            f = by_index.get(self._k - o)
+            if f is not None:
+                others.append((f.gray, inv_T(f.world_T_cam) @ T))
+        if others:
+            uv, lo, hi = self.semidense_pixels(T, boxes)
+            self._sd_calls += 1
+            if len(uv):
+                depth_cfg = dataclasses.replace(
+                    c.depth, converge_ratio=sd.converge_ratio, propagation_passes=0
+                )
+                res = patch_depths(gray, others, self.camera, uv, None, depth_cfg, (lo, hi))
+                rays = self.camera.rays(uv)
+                dist = res.depth / np.maximum(rays[:, 2], 1e-9)
+                ok = np.isfinite(res.depth) & (res.sigma_rho * dist < sd.max_rel_sigma)
+                if ok.any():
+                    world = transform(T, rays[ok] / rays[ok, 2:] * res.depth[ok, None])
+                    cm = c.cell_m
+                    ix = np.floor(world[:, 0] / cm).astype(np.int64)
+                    iy = np.floor(world[:, 1] / cm).astype(np.int64)
+                    for a, b_ in set(zip(ix.tolist(), iy.tolist(), strict=True)):
+                        sel = (ix == a) & (iy == b_)
+                        store = self._sd_points.setdefault(region_of(a, b_), deque())
+                        store.append((self._k, world[sel]))
+        for r in list(self._sd_points):
+            store = self._sd_points[r]
+            while store and store[0][0] <= self._k - sd.keep_frames:
+                store.popleft()
+            if not store:
+                del self._sd_points[r]
+        return set(self._sd_points)
+
     def _plane(self, region: int, world_T_cam: Array) -> GroundObservation | None:
         c = self.config
         parts = [p for _, p in self._points.get(region, ())]
+        parts += [p for _, p in self._sd_points.get(region, ())]
         if region in self._map_cells:
             parts.append(self._map_cells[region])
         if not parts:
@@ -263,12 +393,18 @@ class GroundEstimator:
         if len(world_p) < c.min_points:
             return None
         cam_p = transform(inv_T(world_T_cam), world_p)
-        thr = max(c.ransac_threshold, c.ransac_rel_threshold * float(np.median(cam_p[:, 2])))
+        rel, min_points = c.ransac_rel_threshold, c.min_points
+        if region in self._sd_points:
+            rel = max(rel, c.semidense.ransac_rel_threshold)
+            min_points = max(min_points, c.semidense.min_points)
+        if len(world_p) < min_points:
+            return None
+        thr = max(c.ransac_threshold, rel * float(np.median(cam_p[:, 2])))
         fit = fit_plane(cam_p, thr, c.ransac_iters, self._rng)
         if fit is None:
             return None
         n, d, inl, cov = fit
-        if inl.sum() < c.min_points:
+        if inl.sum() < min_points:
             return None
         # Orient the normal up, towards the camera: n·0 + d = d > 0 is the height.
         if d < 0:
