@@ -21,6 +21,8 @@ Per scene (simulated into ``WORK/<scene>-<seed>/flight`` unless already there):
   with the VO's poses and with the true poses: the error of each plane observation's normal
   [deg] and of the camera's height above it [m] against the least-squares plane of the true
   terrain over the region's cell (the oracle's plane), median and p90; its CPU ms per frame.
+  Then the same with the semi-dense depth over the image on (``frontend.ground.semidense``),
+  its CPU ms per frame against the per-box MVS's measured in the same run.
 
 Targets (issue 4): ATE ≤ 1 % of distance, rotation ≤ 0.5°, normal ≤ 1.5°, height ≤ 0.2 m,
 VO ≥ 30 fps.
@@ -48,6 +50,7 @@ from eyesky.evaluation.trajectory import relative_pose_error, trajectory_error  
 from eyesky.frames import make_T  # noqa: E402
 from eyesky.frontend._flight import FlightFrames, flight_frames  # noqa: E402
 from eyesky.frontend._geometry import inv_T  # noqa: E402
+from eyesky.frontend.config import GroundConfig, SemiDenseConfig  # noqa: E402
 from eyesky.frontend.ground import GroundEstimator  # noqa: E402
 from eyesky.frontend.vo import VisualOdometry, _ground_height, to_gray  # noqa: E402
 from eyesky.io.detections import read_ground_truth  # noqa: E402
@@ -141,9 +144,10 @@ def ground_errors(
     poses: list[np.ndarray | None],
     gt_boxes: dict[int, Boxes],
     terrain: Terrain,
+    config: GroundConfig | None = None,
 ) -> tuple[list[float], list[float], float]:
     cam = ff.flight.camera
-    ge = GroundEstimator(cam)
+    ge = GroundEstimator(cam, config)
     en, eh = [], []
     planes: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
     tic = time.process_time()
@@ -191,6 +195,9 @@ def run_scene(scene: str, seed: int, n_frames: int, work: Path) -> dict:
     terrain = Terrain.from_dict(json.loads((flight / "gt" / "scene.json").read_text())["terrain"])
     en_vo, eh_vo, ms_vo = ground_errors(ff, images, anchored, gt_boxes, terrain)
     en_gt, eh_gt, _ = ground_errors(ff, images, list(ff.gt_world_T_cam), gt_boxes, terrain)
+    # The same with the semi-dense depth over the image on (issue 11), in the same run.
+    sd_cfg = GroundConfig(semidense=SemiDenseConfig(enabled=True))
+    en_sd, eh_sd, ms_sd = ground_errors(ff, images, anchored, gt_boxes, terrain, sd_cfg)
     return {
         "scene": scene,
         "vo": s_vo,
@@ -200,6 +207,8 @@ def run_scene(scene: str, seed: int, n_frames: int, work: Path) -> dict:
         "ground_vo": (en_vo, eh_vo),
         "ground_gt": (en_gt, eh_gt),
         "ground_ms": ms_vo,
+        "ground_sd": (en_sd, eh_sd),
+        "ground_sd_ms": ms_sd,
     }
 
 
@@ -242,7 +251,19 @@ def main(argv: list[str] | None = None) -> int:
             f"| {r['scene']} | {_mp(nv)} | {_mp(hv)} | {_mp(ng)} | {_mp(hg)} | "
             f"{r['ground_ms']:.0f} |"
         )
-    print("| target | ≤ 1.5 | ≤ 0.2 | ≤ 1.5 | ≤ 0.2 | |")
+    print("| target | ≤ 1.5 | ≤ 0.2 | ≤ 1.5 | ≤ 0.2 | |\n")
+    print(
+        "| scene | semi-dense on: normal° (VO poses) | height m (VO poses) | ground ms/frame "
+        "| per-box ms/frame | ratio |"
+    )
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        nv, hv = r["ground_sd"]
+        ratio = r["ground_sd_ms"] / max(r["ground_ms"], 1e-9)
+        print(
+            f"| {r['scene']} | {_mp(nv)} | {_mp(hv)} | {r['ground_sd_ms']:.0f} | "
+            f"{r['ground_ms']:.0f} | {ratio:.2f} |"
+        )
     return 0
 
 
