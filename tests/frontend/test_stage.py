@@ -17,6 +17,7 @@ from eyesky.io.outputs import clean_json
 from eyesky.io.video import open_frames
 from eyesky.records import Boxes, FrameMeasurements, VelocityFix
 from eyesky.sim import simulate_flight
+
 FRAMES = 60
 
 
@@ -63,8 +64,6 @@ def test_a_copy_fed_updates_measures_as_the_frontend_that_tracks(grass, rng):
     # an update holds only what changed: nothing when nothing was tracked
     empty = tracking.update()
     assert empty.planes == {} and all(f == () for f in empty.flags.values())
-
-
 
 
 @pytest.fixture(scope="module")
