@@ -24,7 +24,7 @@ FRAMES = 60
 @pytest.fixture(scope="module")
 def grass(tmp_path_factory):
     root = tmp_path_factory.mktemp("stage")
-    simulate_flight(root / "grass", scene="grass", seed=3, frames=45, width=480, height=270)
+    simulate_flight(root / "grass", scene="grass", seed=3, frames=70, width=480, height=270)
     return root / "grass"
 
 
