@@ -11,7 +11,8 @@ default with one change undone — ``no_yaw_bias``, ``no_gps_velocity``, ``no_ex
 paper's point footpoint), ``box_0.03`` (the former footpoint noise), ``no_gps_bias``
 (GPS as white noise), ``joint_coupling`` (objects informing the camera and the ground),
 ``terrain_continuity`` (neighbouring cells continue each other), ``semidense`` /
-``semidense_all`` (semi-dense ground depth over the image on) — and ``old`` (the first four
+``semidense_all`` (semi-dense ground depth over the image on; ``_nb``: sparse cells fitted
+with their neighbours') — and ``old`` (the first four
 undone); ``offline`` runs the default configuration with ``--offline`` (the whole flight at
 once).  Each row also has ``cover95``, the share of matched estimates whose true position lies
 inside their own 95 % horizontal ellipse (honest: about 0.95), and a table per flight ends the
@@ -58,6 +59,13 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "semidense": {"frontend": {"ground": {"semidense": {"enabled": True}}}},
     "semidense_all": {
         "frontend": {"ground": {"semidense": {"enabled": True, "observe_all": True}}}
+    },
+    # ... with far cells short of points fitted with their neighbours' (a 3-cell local plane).
+    "semidense_nb": {"frontend": {"ground": {"semidense": {"enabled": True, "neighbours": 1}}}},
+    "semidense_nb_all": {
+        "frontend": {
+            "ground": {"semidense": {"enabled": True, "neighbours": 1, "observe_all": True}}
+        }
     },
 }
 FIGURES = ("rel", "abs", "abs_level", "abs_raised", "camera", "cover95")

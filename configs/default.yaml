@@ -90,6 +90,8 @@ frontend:                # images -> camera motion and ground planes (eyesky/fro
                            #   is narrow; max_rel_sigma decides what is kept)
       ransac_rel_threshold: 0.005  # plane inliers within this fraction of the median depth
       min_points: 50     # points a cell with semi-dense points needs (39 tilted a flat cell 3.4 deg)
+      neighbours: 0      # a cell short of 2 * min_points also takes the semi-dense points of
+                         #   the cells within this many cells (1: a 3-cell local plane)
       keep_frames: 90    # frames a cell keeps its semi-dense points (the terrain is static)
       observe_all: false # true: a plane observation for every cell with a plane; false: only
                          #   cells under this frame's boxes (all planes still steer ray_cast)

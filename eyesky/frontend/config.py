@@ -156,6 +156,9 @@ class SemiDenseConfig:
     # ... and needs this many points (at least GroundConfig's min_points): a 12 m cell from
     # 39 points tilted 3.4° on the simulated flat field (0.7 m at its corner).
     min_points: int = 50
+    # A cell short of 2 · min_points is fitted with the semi-dense points of the cells within
+    # this many cells (1: a local plane 3 cells wide centred on it); 0: its own points only.
+    neighbours: int = 0
     keep_frames: int = 90  # frames a cell keeps its semi-dense points
     # Emit a plane observation for every cell with a plane (all) or only for cells under
     # this frame's boxes (boxes); the planes of all cells still steer the ray casting.
@@ -165,6 +168,7 @@ class SemiDenseConfig:
         at_least(self, "every", 1)
         at_least(self, "keep_frames", 1)
         at_least(self, "min_points", 3)
+        at_least(self, "neighbours", 0)
         if len(self.grid) != 2 or any(isinstance(g, bool) or g < 1 for g in self.grid):
             raise ValueError(f"grid must be two counts >= 1 (rows, columns), got {self.grid}")
         if not self.offsets or any(isinstance(o, bool) or o < 1 for o in self.offsets):

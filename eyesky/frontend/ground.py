@@ -402,6 +402,22 @@ class GroundEstimator:
                     nb = region_of(ix + dx, iy + dy)
                     if (dx or dy) and nb in self._map_cells:
                         parts.append(self._map_cells[nb])
+        sd = c.semidense
+        if (
+            sd.neighbours
+            and region in self._sd_points
+            and sum(len(p) for p in parts) < 2 * sd.min_points
+        ):
+            # Far cells hold a few dozen noisy points: their tilt is off by degrees.  A local
+            # plane over the cells around takes their semi-dense points too (the lever arm
+            # and the count both grow; a ramp's start is blurred over the block).
+            ix, iy = region_cell(region)
+            k = sd.neighbours
+            for dx in range(-k, k + 1):
+                for dy in range(-k, k + 1):
+                    nb = region_of(ix + dx, iy + dy)
+                    if (dx or dy) and nb in self._sd_points:
+                        parts += [p for _, p in self._sd_points[nb]]
         world_p = np.vstack(parts)
         if len(world_p) < c.min_points:
             return None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import cv2
@@ -51,7 +52,9 @@ def test_a_tiny_model_learns_a_synthetic_image(tmp_path):
     from eyesky.detect.model import RetinaNet
 
     before = _loss_on(RetinaNet(TINY), s)  # the same initial weights fit() starts from
-    res = fit([s], CFG, spec=TINY)
+    # 80 steps: after 40 the loss was 0.82x on one CPU and under 0.8x on another (the float
+    # kernels differ by CPU); after 80 it is 0.44x.
+    res = fit([s], dataclasses.replace(CFG, steps=80), spec=TINY)
     after = _loss_on(res.model, s)
     assert after < 0.8 * before, (before, after)
     assert np.mean(res.losses[-10:]) < np.mean(res.losses[:10])
