@@ -38,6 +38,23 @@ def srt_dir(shared_data: Path) -> Path:
     return shared_data / "dji_srt_samples"
 
 
+T0_TLOG = 1_700_000_000.0  # the hover logs' first sample [s, Unix]
+
+
+def hover_tlog(path: Path, samples: int, trigger_at: int | None = None) -> Path:
+    """A ``.tlog`` of ``samples`` 10 Hz rows hovering 10 m up from ``T0_TLOG``, with one
+    CAMERA_TRIGGER at row ``trigger_at`` (None: none)."""
+    with TlogWriter(path) as w:
+        for i in range(samples):
+            t = T0_TLOG + 0.1 * i
+            w.baro(t, pressure_at_altitude(10.0, 1013.25))
+            w.attitude(t, 0.0, 0.0, 0.5)
+            w.gps(t, 47.0, 8.0, 500.0, 10.0)
+            if i == trigger_at:
+                w.camera_trigger(t, 1)
+    return path
+
+
 def make_video(path: Path, frames: int, fps: float, size=(160, 96)) -> Path:
     w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
     assert w.isOpened()
@@ -207,21 +224,12 @@ def test_bin_import_on_real_ardupilot_logs(shared_data, tmp_path, capsys):
 
 
 def test_tlog_import_syncs_on_the_camera_trigger(tmp_path):
-    log = tmp_path / "in.tlog"
-    t0 = 1_700_000_000.0
-    with TlogWriter(log) as w:
-        for i in range(50):
-            t = t0 + 0.1 * i
-            w.baro(t, pressure_at_altitude(10.0, 1013.25))
-            w.attitude(t, 0.0, 0.0, 0.5)
-            w.gps(t, 47.0, 8.0, 500.0, 10.0)
-            if i == 12:
-                w.camera_trigger(t, 1)
+    log = hover_tlog(tmp_path / "in.tlog", 50, trigger_at=12)
     video = make_video(tmp_path / "v.mp4", 10, 10.0)
     r = import_flight("tlog", video, log, tmp_path / "f", ImportOptions(hfov_deg=70))
     assert r.sync == "first camera trigger"
     assert r.first_frame_time == pytest.approx(load_telemetry(log).camera_triggers[0])
-    assert r.first_frame_time == pytest.approx(t0 + 1.2, abs=1e-5)
+    assert r.first_frame_time == pytest.approx(T0_TLOG + 1.2, abs=1e-5)
     assert main(["import", "tlog", str(video), str(log), "--out", str(tmp_path / "f")]) == 1
 
 
@@ -345,14 +353,7 @@ def test_import_with_yolo_coco_and_supervision_detections(srt_dir, tmp_path, cap
 def test_yolo_labels_of_a_frames_folder_go_by_image_name(tmp_path):
     """Images counted from 0 (000000.png is frame 1): their labels (000000.txt) are that frame,
     through import and through flight.yaml."""
-    log = tmp_path / "in.tlog"
-    t0 = 1_700_000_000.0
-    with TlogWriter(log) as w:
-        for i in range(30):
-            t = t0 + 0.1 * i
-            w.baro(t, pressure_at_altitude(10.0, 1013.25))
-            w.attitude(t, 0.0, 0.0, 0.5)
-            w.gps(t, 47.0, 8.0, 500.0, 10.0)
+    log = hover_tlog(tmp_path / "in.tlog", 30)
     frames = tmp_path / "frames"
     frames.mkdir()
     for k in range(6):
@@ -361,7 +362,9 @@ def test_yolo_labels_of_a_frames_folder_go_by_image_name(tmp_path):
     labels.mkdir()
     (labels / "000000.txt").write_text("2 0.5 0.5 0.25 0.5 0.7\n")
     (labels / "000004.txt").write_text("0 0.25 0.25 0.125 0.25 0.6\n")
-    opts = ImportOptions(fps=10.0, first_frame_time=t0, detections=labels, detections_format="yolo")
+    opts = ImportOptions(
+        fps=10.0, first_frame_time=T0_TLOG, detections=labels, detections_format="yolo"
+    )
     import_flight("tlog", frames, log, tmp_path / "f", opts)
     d = load_flight(tmp_path / "f").detections
     assert list(d.frame) == [1, 5] and list(d.category) == [4, 1]  # car, pedestrian
