@@ -140,3 +140,31 @@ def test_a_simulated_flat_field_stays_flat():
             checked += 1
             cells.add(g.region)
     assert checked >= 4, (checked, cells)
+
+
+def test_cells_short_of_points_are_fitted_with_their_neighbours():
+    """6 m cells over the rendered 8° slope hold 12-20 semi-dense points each, short of the
+    30 a plane needs: alone no cell gets a plane; with ``neighbours: 1`` (a 3-cell local
+    plane) every cell with points does, each within 1° of the slope."""
+    T0 = _camera_pose(30.0, 8.0, 10.0)
+    T1 = _camera_pose(30.2, 9.2, 10.05)
+
+    def planes(neighbours: int):
+        sd = _sd(
+            every=1, offsets=(1,), grid=(12, 16), observe_all=True, min_points=30,
+            neighbours=neighbours,
+        )  # fmt: skip
+        cfg = GroundConfig(
+            cell_m=6.0, min_points=20, depth=DepthConfig(min_measurements=1), semidense=sd
+        )
+        ge = GroundEstimator(CAM, cfg)
+        ge.observe(_render(T0), T0, Boxes.empty())
+        return ge.observe(_render(T1), T1, Boxes.empty())[0], ge
+
+    alone, ge = planes(0)
+    assert alone == () and max(sum(len(p) for _, p in v) for v in ge._sd_points.values()) < 30
+    together, ge = planes(1)
+    assert len(together) >= 10 and {g.region for g in together} <= set(ge._sd_points)
+    cam_n_true = T1[:3, :3].T @ N_WORLD
+    for g in together:
+        assert math.degrees(math.acos(min(1.0, float(g.cam_n @ cam_n_true)))) <= 1.0
