@@ -143,6 +143,25 @@ def make_ground(world: _World, rng: np.random.Generator) -> GroundModel:
     return GroundModel(grid, gx0, gy0, gres, tex, x0, y0, res, detail_tile(rng), 0.012)
 
 
+#: a ground-truth box clipped to the image narrower or shorter than this is not written [px]
+MIN_BOX_PX = 1.0
+
+
+def clip_box(
+    box: tuple[float, float, float, float], width: int, height: int
+) -> tuple[float, float, float, float] | None:
+    """An image box (l, t, r, b) [px] clipped to the ``width`` x ``height`` image as (l, t, w,
+    h), or None where less than :data:`MIN_BOX_PX` of it is left in either direction (an
+    object just past the image's edge: written, it was a box 0.00 px tall that the
+    ground-truth reader rightly refuses)."""
+    l, t, r, b = box
+    cl, ct = max(l, 0.0), max(t, 0.0)
+    cr, cb = min(r, width - 1.0), min(b, height - 1.0)
+    if cr - cl < MIN_BOX_PX or cb - ct < MIN_BOX_PX:
+        return None
+    return cl, ct, cr - cl, cb - ct
+
+
 def project_shape(
     shape: BoxShape | PersonShape, world_R_cam: Array, world_p_cam: Array, camera: Camera
 ) -> Array | None:
@@ -233,11 +252,12 @@ def simulate_flight(
             box = project_shape(by_id[a.id], Rs[k], Os[k], camera)
             if box is None:
                 continue
-            l, t, r, b = box
-            cl, ct = max(l, 0.0), max(t, 0.0)
-            cr, cb = min(r, width - 1.0), min(b, height - 1.0)
-            if cr <= cl or cb <= ct:
+            clipped = clip_box(box, width, height)
+            if clipped is None:
                 continue
+            l, t, r, b = box
+            cl, ct, cw, ch = clipped
+            cr, cb = cl + cw, ct + ch
             frac = (cr - cl) * (cb - ct) / max((r - l) * (b - t), 1e-9)
             full = out.full_px.get(a.id, 0) / max(frac, 1e-9)
             vis = float(np.clip(vis_px / max(full, 1.0), 0.0, 1.0))

@@ -15,7 +15,7 @@ from eyesky.io.outputs import read_tum
 from eyesky.records import Camera
 from eyesky.sim import SCENES, Terrain, simulate_flight
 from eyesky.sim.actors import PEDESTRIAN
-from eyesky.sim.flight import build_world, make_ground
+from eyesky.sim.flight import MIN_BOX_PX, build_world, clip_box, make_ground
 from eyesky.sim.render import PersonShape, Renderer
 
 W, H = 320, 180
@@ -291,3 +291,17 @@ def test_detections_have_realistic_faults(flight: Path) -> None:
         n_vis = int((g.visibility >= 0.15).sum())
         d = det.in_frame(f)
         assert int((d.score >= 0.5).sum()) <= n_vis + 1
+
+
+def test_ground_truth_boxes_clipped_to_nothing_are_not_written():
+    """A person just below the image's bottom edge: 0.002 px of its box was left inside, and
+    the flight's gt.txt held a box 0.00 px tall that read_ground_truth refuses (grass seed 1
+    with a pure-rotation fault, frame 357).  Such a box is dropped; one inside is kept
+    whole, and one over the edge is cut at it."""
+    w, h = 480, 270
+    assert clip_box((342.7, 268.998, 368.9, 300.0), w, h) is None
+    assert clip_box((-30.0, 10.0, 0.5, 40.0), w, h) is None
+    assert clip_box((10.0, 20.0, 30.0, 60.0), w, h) == (10.0, 20.0, 20.0, 40.0)
+    l, t, bw, bh = clip_box((470.0, 250.0, 490.0, 290.0), w, h)
+    assert (l, t) == (470.0, 250.0) and bw == pytest.approx(9.0) and bh == pytest.approx(19.0)
+    assert min(bw, bh) >= MIN_BOX_PX
