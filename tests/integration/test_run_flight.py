@@ -39,6 +39,9 @@ def test_run_and_score_a_simulated_flight(sloped_flight, tmp_path):
     MOTA 0.782, IDF1 0.894, camera RMSE 1.37 m; 54 plane observations, VO on 128 of 150
     frames.  The bounds sit at about 1.5x those figures, and the comparison with flat fails if
     the localiser is flat (ratio 1.0) or the ground observations are off (relative 2.19 m).
+    Measured again at 03c17d4: joint 1.63 / 1.01 m, coverage 0.893 (0.901 before the simulator
+    stopped writing boxes under 1 px: five fewer ground-truth rows change the detections, so
+    the tracks); the coverage bound is 0.85, below that spread.
     """
     out = tmp_path / "run"
     progress = []
@@ -64,7 +67,7 @@ def test_run_and_score_a_simulated_flight(sloped_flight, tmp_path):
 
     report = evaluate_run(out, sloped_flight)
     loc = report.localization
-    assert loc.coverage[0] > 0.9
+    assert loc.coverage[0] > 0.85
     assert loc.absolute.overall.mean < 3.0 and loc.relative.overall.mean < 1.5
     assert report.mot.mota > 0.7 and report.mot.idf1 > 0.8
     assert report.trajectory["none"].rmse < 2.1  # the joint camera: GPS + baro + VO
