@@ -57,11 +57,16 @@ from eyesky.workers import TrackerClient, Workers, resolve_workers
 
 logger = logging.getLogger(__name__)
 
-#: progress(frames_done, frames_total, info) — info holds e.g. "objects" in view.
+#: progress(frames_done, frames_total, info) — info holds e.g. "objects" in view and each
+#: stage's share of the stage time so far ("vo": "17%", RunState.stage_shares).
 Progress = Callable[[int, int, dict[str, Any]], None]
 
 #: the stages timed in summary.json, in the order they run
 STAGES = ("read_frames", "vo", "ground", "tracking", "localization", "write")
+#: the stages' names in the progress bar's postfix (kept short: it shares the line)
+SHORT_STAGE_NAMES = dict(
+    zip(STAGES, ("read", "vo", "ground", "track", "loc", "write"), strict=True)
+)
 
 
 def run_flight(
@@ -287,9 +292,22 @@ class RunState:
         """Frame ``k`` of ``n`` localised: counted, reported, the summary rewritten when due."""
         self.frames_done = k
         if progress is not None:
-            progress(k, n, info)
+            progress(k, n, {**info, **self.stage_shares()})
         if k % self.config.output.summary_every == 0:
             self.write_progress()
+
+    def stage_shares(self) -> dict[str, str]:
+        """Each stage's share of the stage time so far, for the progress bar (``{"vo": "17%",
+        ...}``, stages with no time left out; with workers, a worker's stages count their busy
+        time there, so the shares say where the work goes, not what the run waits on)."""
+        total = sum(self.timings_s.get(s, 0.0) for s in STAGES)
+        if total <= 0:
+            return {}
+        return {
+            SHORT_STAGE_NAMES[s]: f"{100.0 * self.timings_s[s] / total:.0f}%"
+            for s in STAGES
+            if self.timings_s.get(s, 0.0) > 0
+        }
 
     def close(self) -> None:
         """Stop the worker processes, if any (what they computed is in the outputs)."""

@@ -113,9 +113,13 @@ def test_outputs_are_the_sequential_runs(flight, sequential, tmp_path, mode, wor
             out,
             offline=mode == "offline",
             workers=workers,
-            progress=lambda k, n, info: progress.append(k),
+            progress=lambda k, n, info: progress.append((k, info)),
         )
-    assert result.complete and progress == list(range(1, 46))
+    assert result.complete and [k for k, _ in progress] == list(range(1, 46))
+    # the bar shows each stage's share of the stage time, wherever the stage ran
+    shares = progress[-1][1]
+    assert {"vo", "ground", "track", "loc"} <= set(shares), shares
+    assert 95 <= sum(int(v.rstrip("%")) for k, v in shares.items() if k != "objects") <= 105
     ref = sequential / mode
     for name in OUTPUTS:
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name

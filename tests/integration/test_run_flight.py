@@ -45,8 +45,12 @@ def test_run_and_score_a_simulated_flight(sloped_flight, tmp_path):
     """
     out = tmp_path / "run"
     progress = []
-    result = run_flight(sloped_flight, out, progress=lambda d, n, info: progress.append((d, n)))
-    assert result.complete and result.frames_done == 150 and progress[-1] == (150, 150)
+    result = run_flight(
+        sloped_flight, out, progress=lambda d, n, info: progress.append((d, n, info))
+    )
+    assert result.complete and result.frames_done == 150 and progress[-1][:2] == (150, 150)
+    info = progress[-1][2]  # the bar's postfix: objects in view, each stage's share of the time
+    assert {"objects", "read", "vo", "ground", "track", "loc", "write"} <= set(info), info
     summary = read_json(out / "summary.json")
     assert summary["status"] == "complete" and summary["frames_done"] == 150
     assert summary["components"]["localizer"] == "joint" and summary["mode"] == "online"
