@@ -8,7 +8,7 @@ ground, which is no cell.  The frontend (:mod:`eyesky.frontend.ground`), the sim
 
 from __future__ import annotations
 
-__all__ = ["cell_extent", "region_cell", "region_of"]
+__all__ = ["cell_extent", "region_cell", "region_of", "regions_around"]
 
 
 def region_of(ix: int, iy: int) -> int:
@@ -26,6 +26,18 @@ def region_cell(region: int) -> tuple[int, int]:
         raise ValueError(f"region {region} is no ground cell (cells are >= 1; 0 is take-off)")
     ix, iy = divmod(region - 1, 10000)
     return ix - 5000, iy - 5000
+
+
+def regions_around(region: int, k: int = 1) -> list[int]:
+    """The regions of the cells within ``k`` cells of ``region``'s, less its own (the 8 around
+    it for ``k = 1``; a (2k + 1)² block less one); ``ValueError`` for region 0."""
+    ix, iy = region_cell(region)
+    return [
+        region_of(ix + dx, iy + dy)
+        for dx in range(-k, k + 1)
+        for dy in range(-k, k + 1)
+        if dx or dy
+    ]
 
 
 def cell_extent(region: int, cell_m: float) -> tuple[float, float, float, float]:

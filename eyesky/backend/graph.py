@@ -44,7 +44,7 @@ from eyesky.records import (
     TrackObservation,
     VelocityFix,
 )
-from eyesky.regions import region_cell, region_of
+from eyesky.regions import regions_around
 
 logger = logging.getLogger(__name__)
 
@@ -584,19 +584,12 @@ class GraphBuilder:
         self, r: int, est: gtsam.Values, new: gtsam.Values, alive: Callable[[int], bool]
     ) -> list[tuple[int, gtsam.Pose3]]:
         """The 8 cells around cell ``r`` that are in the window, with their frames."""
-        ix, iy = region_cell(r)
         out = []
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                if dx == dy == 0:
-                    continue
-                s_ = region_of(ix + dx, iy + dy)
-                if s_ < 1:
-                    continue
-                if new.exists(G(s_)):
-                    out.append((s_, new.atPose3(G(s_))))
-                elif alive(G(s_)) and est.exists(G(s_)):
-                    out.append((s_, est.atPose3(G(s_))))
+        for s_ in regions_around(r):
+            if new.exists(G(s_)):
+                out.append((s_, new.atPose3(G(s_))))
+            elif alive(G(s_)) and est.exists(G(s_)):
+                out.append((s_, est.atPose3(G(s_))))
         return out
 
     def _predicted_plane(

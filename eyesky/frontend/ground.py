@@ -43,7 +43,7 @@ from eyesky.frontend.config import GroundConfig, SemiDenseConfig
 from eyesky.frontend.depth import patch_depths
 from eyesky.frontend.vo import to_gray
 from eyesky.records import Array, Boxes, Camera, GroundObservation
-from eyesky.regions import cell_extent, region_cell, region_of
+from eyesky.regions import cell_extent, region_cell, region_of, regions_around
 
 __all__ = [
     "GroundConfig",
@@ -373,10 +373,14 @@ class GroundEstimator:
                     cm = c.cell_m
                     ix = np.floor(world[:, 0] / cm).astype(np.int64)
                     iy = np.floor(world[:, 1] / cm).astype(np.int64)
-                    for a, b_ in set(zip(ix.tolist(), iy.tolist(), strict=True)):
-                        sel = (ix == a) & (iy == b_)
-                        store = self._sd_points.setdefault(region_of(a, b_), deque())
-                        store.append((self._k, world[sel]))
+                    # one sort bins every point (not a mask over all the points per cell)
+                    cells, inv = np.unique(np.c_[ix, iy], axis=0, return_inverse=True)
+                    inv = inv.ravel()
+                    order = np.argsort(inv, kind="stable")
+                    cuts = np.cumsum(np.bincount(inv, minlength=len(cells)))[:-1]
+                    for (a, b_), rows in zip(cells, np.split(order, cuts), strict=True):
+                        store = self._sd_points.setdefault(region_of(int(a), int(b_)), deque())
+                        store.append((self._k, world[rows]))
         for r in list(self._sd_points):
             store = self._sd_points[r]
             while store and store[0][0] <= self._k - sd.keep_frames:
@@ -396,12 +400,7 @@ class GroundEstimator:
         if sum(len(p) for p in parts) < c.min_points and region in self._map_cells:
             # The map is sparse (a hundred points over the view): a cell short of points takes
             # its neighbours' map points too, a local plane 3 cells wide centred on it.
-            ix, iy = region_cell(region)
-            for dx in (-1, 0, 1):
-                for dy in (-1, 0, 1):
-                    nb = region_of(ix + dx, iy + dy)
-                    if (dx or dy) and nb in self._map_cells:
-                        parts.append(self._map_cells[nb])
+            parts += [self._map_cells[nb] for nb in regions_around(region) if nb in self._map_cells]
         sd = c.semidense
         if (
             sd.neighbours
@@ -411,23 +410,16 @@ class GroundEstimator:
             # Far cells hold a few dozen noisy points: their tilt is off by degrees.  A local
             # plane over the cells around takes their semi-dense points too (the lever arm
             # and the count both grow; a ramp's start is blurred over the block).
-            ix, iy = region_cell(region)
-            k = sd.neighbours
-            for dx in range(-k, k + 1):
-                for dy in range(-k, k + 1):
-                    nb = region_of(ix + dx, iy + dy)
-                    if (dx or dy) and nb in self._sd_points:
-                        parts += [p for _, p in self._sd_points[nb]]
+            for nb in regions_around(region, sd.neighbours):
+                parts += [p for _, p in self._sd_points.get(nb, ())]
         world_p = np.vstack(parts)
-        if len(world_p) < c.min_points:
-            return None
-        cam_p = transform(inv_T(world_T_cam), world_p)
         rel, min_points = c.ransac_rel_threshold, c.min_points
         if region in self._sd_points:
             rel = max(rel, c.semidense.ransac_rel_threshold)
             min_points = max(min_points, c.semidense.min_points)
         if len(world_p) < min_points:
             return None
+        cam_p = transform(inv_T(world_T_cam), world_p)
         thr = max(c.ransac_threshold, rel * float(np.median(cam_p[:, 2])))
         fit = fit_plane(cam_p, thr, c.ransac_iters, self._rng)
         if fit is None:
