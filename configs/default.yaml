@@ -30,7 +30,8 @@ frontend:                # images -> camera motion and ground planes (eyesky/fro
     seed_max_age: 60     # frames a seed may live without converging
     init_min_parallax_deg: 2.3  # median corner shift / focal length to attempt the two-view init [deg]
     init_min_inliers: 60  # essential-matrix inliers the init needs
-    init_max_frames: 90  # restart the initialisation after this many frames
+    init_max_frames: 150  # restart the initialisation after this many frames (forward flight
+                         #   over far ground needs ~95 for the parallax)
     init_max_rotation_dev_deg: 3.0  # the two-view rotation must agree with the attitude's [deg]
     scale_window: 8      # keyframes in the barometric scale check
     scale_tolerance: 0.005  # rescale when their median scale ratio is off by more

@@ -49,7 +49,11 @@ class VoConfig:
     # 25 px at 960 px wide (f 626 px); a pixel threshold never fired at 480 px on a 25 m flight.
     init_min_parallax_deg: float = 2.3
     init_min_inliers: int = 60  # essential-matrix inliers needed
-    init_max_frames: int = 90  # restart initialisation after this many frames
+    # Restart the initialisation after this many frames.  Flying forward over far ground the
+    # corners near the focus of expansion barely move: on the ramp test bed (25 m up, ground
+    # 40-120 m ahead, 2 m/s) the median shift reaches 2.3 deg after ~95 frames; at 90 the
+    # tracks were thrown away each time and the VO started at frame ~265 of 300.
+    init_max_frames: int = 150
     init_max_rotation_dev_deg: float = 3.0  # two-view rotation must agree with the attitude's
     scale_window: int = 8  # keyframes in the barometric scale check
     scale_tolerance: float = 0.005  # rescale when the median ratio is off by more

@@ -340,3 +340,33 @@ def test_two_view_init_without_attitude_takes_scale_from_the_ground_plane(sim_fl
             )
     assert fits and fits[-1] is not None and fits[-1][2].mean() > 0.3  # the plane was used
     assert len(ratio) > 20 and abs(np.median(ratio) - 1.0) < 0.08  # 4 % off on this flight
+
+
+def test_vo_initialises_flying_forward_over_far_ground(tmp_path):
+    """The ramp test bed (25 m up, pitch -25°, 2 m/s ahead, the ground 40-120 m out): corners
+    near the focus of expansion barely move, so the median shift takes long to reach the
+    init's 2.3° (~57 frames at 480×270; ~95 at 960×540, where the former restart after 90
+    frames threw the tracks away each time and the VO started at frame ~265 of 300).  A
+    restart shorter than that never starts; the default does, and tracks."""
+    simulate_flight(tmp_path, scene="ramp", seed=0, frames=125, width=480, height=270)
+    ff = flight_frames(tmp_path)
+    frames = open_frames(tmp_path / "frames", fps=30.0)
+    images = [frames.read(k + 1) for k in range(len(ff.times))]
+
+    def run(config: VoConfig) -> list:
+        vo = VisualOdometry(ff.flight.camera, config)
+        return [
+            vo.track(images[k], ff.times[k], ff.world_R_cam[k], float(ff.baro_alt[k]))
+            for k in range(len(ff.times))
+        ]
+
+    assert all(o.status != "ok" for o in run(VoConfig(init_max_frames=45)))
+    outs = run(VoConfig())
+    ok = [k for k, o in enumerate(outs) if o.status == "ok"]
+    assert ok and ok[0] < 80 and len(ok) == len(outs) - ok[0]
+    gt = ff.gt_world_T_cam
+    err = [
+        np.linalg.norm(outs[k].relative.prev_T_cur[:3, 3] - (inv_T(gt[k - 1]) @ gt[k])[:3, 3])
+        for k in ok[1:]
+    ]
+    assert np.median(err) < 0.01  # of 6.7 cm per frame
