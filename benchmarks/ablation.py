@@ -10,7 +10,8 @@ Variants: ``flat`` (the paper's Det+Flat_Ground_Asmp, the baseline), ``default``
 default with one change undone — ``no_yaw_bias``, ``no_gps_velocity``, ``no_extent`` (the
 paper's point footpoint), ``box_0.03`` (the former footpoint noise), ``no_gps_bias``
 (GPS as white noise), ``joint_coupling`` (objects informing the camera and the ground),
-``terrain_continuity`` (neighbouring cells continue each other), ``semidense`` /
+``terrain_continuity`` (neighbouring cells continue each other), ``interp_measure`` (the
+tracker's interpolated boxes as footpoints), ``semidense`` /
 ``semidense_all`` (semi-dense ground depth over the image on; ``_nb``: sparse cells fitted
 with their neighbours') — and ``old`` (the first four
 undone); ``offline`` runs the default configuration with ``--offline`` (the whole flight at
@@ -50,6 +51,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "old": {"estimator": OLD},
     # GPS error as white noise per keyframe (no Gauss-Markov offset state).
     "no_gps_bias": {"estimator": {"gps_bias": False}},
+    # The tracker's interpolated boxes taken as footpoints (not motion-model steps).
+    "interp_measure": {"estimator": {"interpolated_boxes": "measure"}},
     # Objects coupled to the camera and the ground (the least-squares scale pull).
     "joint_coupling": {"estimator": {"object_coupling": "joint"}},
     # The terrain's continuity between neighbouring cells on (off by default).

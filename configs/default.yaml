@@ -217,6 +217,8 @@ estimator:               # the joint estimator (localizer.method: joint)
   footpoint_sigma_box: 0.1  # ... this fraction of the box height (box bottoms scatter by
                             #   0.05-0.2 heights about the footprint edge, measured)
   footpoint_robust_k: 2.0    # Huber threshold on footpoints (whitened)
+  interpolated_boxes: predict  # boxes the tracker filled into a gap: predict (the motion model steps
+                             #   through, no footpoint; the per-track smoother) or measure
   on_ground_sigma: 0.1       # how far an object's ground point may be off its ground plane [m]
   object_coupling: one-way   # one-way: objects localised given camera and ground, informing neither; joint: coupled (least squares then shrinks the scene)
   object_smoother: true      # one-way online: each track smoothed outside the iSAM2 window (same answer, far faster); false: object states in the window

@@ -286,6 +286,7 @@ class Boxes:
     ``ltwh``: (N, 4) bb_left, bb_top, bb_width, bb_height [px].  ``score``: (N,) confidence.
     ``category``: (N,) VisDrone category number (-1 unknown).  ``visibility``: (N,) in [0, 1]
     (NaN unknown).  ``world``: (N, 3) east, north, up [m] (NaN where no 3D estimate).
+    ``interpolated``: (N,) bool, a tracker's box with no detection behind it (a gap filled).
     """
 
     frame: IntArray
@@ -295,6 +296,7 @@ class Boxes:
     category: IntArray
     visibility: Array
     world: Array
+    interpolated: NDArray[np.bool_]
 
     @classmethod
     def empty(cls) -> Boxes:
@@ -310,6 +312,7 @@ class Boxes:
         category: ArrayLike | None = None,
         visibility: ArrayLike | None = None,
         world: ArrayLike | None = None,
+        interpolated: ArrayLike | None = None,
     ) -> Boxes:
         """Build from whatever columns exist; missing ones get their neutral defaults."""
         frame = np.asarray(frame, dtype=np.int64).reshape(-1)
@@ -330,6 +333,7 @@ class Boxes:
             category=col(category, -1, np.int64),
             visibility=col(visibility, np.nan, np.float64),
             world=w,
+            interpolated=col(interpolated, False, np.bool_),
         )
 
     @classmethod
@@ -345,6 +349,7 @@ class Boxes:
             category=np.concatenate([p.category for p in parts]),
             visibility=np.concatenate([p.visibility for p in parts]),
             world=np.concatenate([p.world for p in parts]).reshape(-1, 3),
+            interpolated=np.concatenate([p.interpolated for p in parts]),
         )
 
     def __len__(self) -> int:
@@ -361,6 +366,7 @@ class Boxes:
             category=self.category[m],
             visibility=self.visibility[m],
             world=self.world[m],
+            interpolated=self.interpolated[m],
         )
 
     def in_frame(self, k: int) -> Boxes:
@@ -515,6 +521,7 @@ class TrackObservation:
     ``category``: a :class:`Category` (an id or a VisDrone name is converted to one).
     ``uv``: (2,) the box's bottom-centre pixel, undistorted (the footpoint, paper Sec. 3.4).
     ``ltwh``: (4,) the box [px].  ``region``: the ground region under it (0 = take-off ground).
+    ``interpolated``: the tracker filled this box into a gap (no detection behind it).
     """
 
     id: int
@@ -523,6 +530,7 @@ class TrackObservation:
     ltwh: Array
     score: float
     region: int = 0
+    interpolated: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "category", Category.of(self.category))
@@ -535,15 +543,21 @@ class TrackObservation:
             *self.ltwh.tolist(),
             self.score,
             self.region,
+            int(self.interpolated),
         ]
 
     @classmethod
     def from_json(cls, a: Any, what: str = "track") -> TrackObservation:
-        """From ``[id, category, u, v, l, t, w, h, score, region]``; ValueError if malformed."""
-        if not isinstance(a, list) or len(a) != 10:
+        """From ``[id, category, u, v, l, t, w, h, score, region, interpolated]`` (the last
+        0 or 1; files without it, written before it existed, read as measured boxes);
+        ValueError if malformed."""
+        if not isinstance(a, list) or len(a) not in (10, 11):
             raise ValueError(
-                f"{what}: expected [id, category, u, v, l, t, w, h, score, region], got {_short(a)}"
+                f"{what}: expected [id, category, u, v, l, t, w, h, score, region, "
+                f"interpolated], got {_short(a)}"
             )
+        if len(a) == 11 and (isinstance(a[10], bool) or a[10] not in (0, 1)):
+            raise ValueError(f"{what}: interpolated must be 0 or 1, got {_short(a[10])}")
         if not isinstance(a[1], str | int) or isinstance(a[1], bool):
             raise ValueError(f"{what}: category must be a name or an id, got {_short(a[1])}")
         return cls(
@@ -553,6 +567,7 @@ class TrackObservation:
             _json_floats(a[4:8], (4,), f"{what} ltwh"),
             _json_float(a[8], f"{what} score"),
             _json_int(a[9], f"{what} region"),
+            len(a) == 11 and a[10] == 1,
         )
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eyesky.records import Boxes, Camera, TimeSeries, Trajectory
+from eyesky.records import Boxes, Camera, TimeSeries, TrackObservation, Trajectory
 
 
 def test_camera_from_hfov_and_rays():
@@ -76,3 +76,15 @@ def test_track_observation_category_is_typed_in_memory_and_a_name_in_json():
     # A name or a raw id from a caller becomes the category once, on construction.
     assert TrackObservation(3, "car", np.zeros(2), np.ones(4), 0.5).category is Category.CAR
     assert TrackObservation(3, -1, np.zeros(2), np.ones(4), 0.5).category is Category.UNKNOWN
+
+
+def test_a_track_observation_keeps_its_interpolated_flag_through_json():
+    o = TrackObservation(
+        3, "car", np.array([1.0, 2.0]), np.array([0.0, 0.0, 2.0, 2.0]), 0.4, 7, True
+    )
+    a = o.to_json()
+    assert a[-1] == 1 and TrackObservation.from_json(a).interpolated
+    old = a[:10]  # measurements.jsonl written before the flag: a measured box
+    assert not TrackObservation.from_json(old).interpolated
+    with pytest.raises(ValueError, match="interpolated must be 0 or 1"):
+        TrackObservation.from_json([*old, 2])

@@ -94,6 +94,12 @@ class EstimatorConfig:
     # 0.05-0.20 box heights (simulated detector, TNT tracks; pedestrians, cars, buses).
     footpoint_sigma_box: float = 0.1
     footpoint_robust_k: float = 2.0
+    # A box the tracker interpolated into a gap (no detection behind it): "predict" steps the
+    # object's motion model through it and outputs the smoothed state there, no footpoint
+    # (a straight line between two detections measures nothing new, and taking it as
+    # independent made the ellipses too tight); "measure": a footpoint like any other.  The
+    # per-track smoother (object_smoother) does this; in-window object states always measure.
+    interpolated_boxes: Literal["predict", "measure"] = "predict"
     on_ground_sigma: float = 0.1
     # "one-way": each object is localised given the camera and the ground, which it does not
     # inform (eyesky.factors.standing_footpoint): coupled, the objects' constant-velocity

@@ -18,6 +18,10 @@ marginalisation did).  All segments go through :func:`smooth` together, in stack
 
 Robust: the footpoint's Huber kernel (``footpoint_robust_k``, on the whitened 3-vector
 residual, as gtsam's robust noise model) by iteratively reweighted passes.
+
+Interpolated boxes (the tracker's gap fills, ``TrackObservation.interpolated``): with
+``interpolated_boxes: predict`` a step of the chain without a footpoint, so the object's
+output there is the smoothed state between its detections; a segment never starts at one.
 """
 
 from __future__ import annotations
@@ -235,6 +239,7 @@ class _Obs:
     sigma: float  # footpoint noise [px]
     ray: Array  # (3,) the footpoint's ray in the optical frame, K⁻¹ [u, v, 1]
     weight: float = 1.0  # its robust kernel's weight in the last solve
+    measured: bool = True  # False: an interpolated box, a motion-model step without footpoint
 
 
 @dataclass
@@ -349,7 +354,8 @@ class ObjectSmoother:
             radius = cfg.footprint.radius(o.category.label) if cfg.footpoint_extent else 0.0
             sigma = max(cfg.footpoint_sigma_px, cfg.footpoint_sigma_box * float(o.ltwh[3]))
             uv = np.asarray(o.uv, float)
-            obs.append(_Obs(frame, t, uv, o.region, sigma, self._ray(uv)))
+            measured = not (o.interpolated and cfg.interpolated_boxes == "predict")
+            obs.append(_Obs(frame, t, uv, o.region, sigma, self._ray(uv), measured=measured))
             radii.append(radius)
         radii_a = np.array(radii)
         regions = sorted({ob.region for ob in obs})
@@ -362,6 +368,7 @@ class ObjectSmoother:
             obs,
             radii_a,
         )
+        measured = np.array([ob.measured for ob in obs])
         c = np.asarray(world_T_cam.translation(), float)
         seen_here = self.by_frame.setdefault(frame, [])
         stepped: list[tuple[int, _Segment]] = []  # (box index, its segment)
@@ -370,7 +377,7 @@ class ObjectSmoother:
             seg = self.segments.get(sid) if sid is not None else None
             latest = seg.latest if seg is not None else None
             linked = latest is not None and t - latest[0] <= cfg.max_link_gap_s
-            if linked and ok[i]:
+            if linked and ok[i] and measured[i]:
                 pred = latest[1][:3] + (t - latest[0]) * latest[1][3:]
                 rng = float(np.linalg.norm(p[i] - c))
                 if np.linalg.norm((p[i] - pred)[:2]) > max(
@@ -379,7 +386,7 @@ class ObjectSmoother:
                     linked = False  # an ID switch must not be welded on: a new segment
                     self.gated += 1
             if not linked:
-                if not ok[i]:
+                if not ok[i] or not measured[i]:  # (a segment starts at a detection)
                     self.skipped += 1
                     continue
                 qx, qy, qz = factors.q_for(o.category.label)
@@ -408,7 +415,7 @@ class ObjectSmoother:
         seen = np.zeros(B, bool)
         for b, (i, seg) in enumerate(stepped):
             x0[b], P0[b], dt[b] = self._start(seg, seg.latest, t, p[i] if ok[i] else None)
-            if ok[i]:
+            if ok[i] and measured[i]:
                 z[b], R[b], seen[b] = p[i], cov[i], True
         xf, Pf = filter_step(x0, P0, dt, z, R, seen, np.array([s.q for _, s in stepped]))
         for b, (_, seg) in enumerate(stepped):
@@ -473,7 +480,7 @@ class ObjectSmoother:
             [ob for _, _, ob in flat],
             np.array([segs[b].radius for b, _, _ in flat]),
         )
-        ok &= have
+        ok &= have & np.array([ob.measured for _, _, ob in flat])
         B = len(segs)
         length = np.array([len(w) for w in window])
         bi = np.array([b for b, _, _ in flat])

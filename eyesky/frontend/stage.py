@@ -285,6 +285,7 @@ class Frontend:
                     tracks.ltwh[j].copy(),
                     float(tracks.score[j]),
                     int(regions[j]),
+                    bool(tracks.interpolated[j]),
                 )
                 for j in range(len(tracks))
             ),

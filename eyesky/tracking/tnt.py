@@ -13,7 +13,8 @@ Stages: conservative tracklets (:mod:`eyesky.tracking.tracklets`, camera-motion-
 IoU + colour histograms) -> TrackletNet likelihoods of candidate pairs
 (:mod:`eyesky.tracking.trackletnet`) -> clustering (:mod:`eyesky.tracking.clustering`) ->
 tracks: gaps up to ``max_gap`` frames filled by linear interpolation in stabilised
-coordinates, short or low-scoring clusters dropped as clutter, and the box size of
+coordinates (marked ``Boxes.interpolated``: the estimator does not take them as measurements),
+short or low-scoring clusters dropped as clutter, and the box size of
 low-confidence detections (score < ``low_score``) replaced by the unweighted moving average of
 the track's past ``smooth_k`` boxes (paper Eq. 12).
 
@@ -219,7 +220,7 @@ def _track_boxes(
     inv_A = np.linalg.inv(
         np.concatenate([tl.ref_A_frame, np.tile([[[0.0, 0.0, 1.0]]], (len(tl.frames), 1, 1))], 1)
     )[:, :2]
-    out_f, out_b, out_id, out_s, out_c, out_w = [], [], [], [], [], []
+    out_f, out_b, out_id, out_s, out_c, out_w, out_i = [], [], [], [], [], [], []
     # each cluster's rows in frame order, from one sort (not a scan of all rows per cluster)
     order = np.lexsort((tl.dets.frame, sol.cluster))
     cl_sorted = sol.cluster[order]
@@ -244,6 +245,7 @@ def _track_boxes(
                 wh = past.mean(axis=0)
                 boxes[q] = np.r_[c_q - wh / 2, wh]
         f_all, b_all, s_all, w_all = [fr], [boxes], [score], [tl.dets.world[rows]]
+        i_all = [np.zeros(len(fr), bool)]
         if cfg.interpolate and len(rows) > 1:
             stab = tl.stab_ltwh[rows]
             for q in np.flatnonzero((np.diff(fr) > 1) & (np.diff(fr) <= cfg.cluster.max_gap + 1)):
@@ -255,6 +257,7 @@ def _track_boxes(
                 b_all.append(back.reshape(-1, 4))
                 s_all.append(np.full(len(gap), 0.5 * min(score[q], score[q + 1])))
                 w_all.append(np.full((len(gap), 3), np.nan))
+                i_all.append(np.ones(len(gap), bool))
         f = np.concatenate(f_all)
         sel = (f >= lo) & (f <= hi)
         if not sel.any():
@@ -263,6 +266,7 @@ def _track_boxes(
         out_b.append(np.concatenate(b_all)[sel])
         out_s.append(np.concatenate(s_all)[sel])
         out_w.append(np.concatenate(w_all)[sel])
+        out_i.append(np.concatenate(i_all)[sel])
         out_id.append(np.full(int(sel.sum()), tid))
         out_c.append(np.full(int(sel.sum()), cat))
     if not out_f:
@@ -274,6 +278,7 @@ def _track_boxes(
         score=np.concatenate(out_s),
         category=np.concatenate(out_c),
         world=np.concatenate(out_w),
+        interpolated=np.concatenate(out_i),
     )
     return res.select(np.lexsort((res.id, res.frame)))
 

@@ -203,3 +203,40 @@ def test_a_chain_that_is_not_positive_definite_spoils_no_other(rng):
     for b in (0, 2):
         np.testing.assert_allclose(xs[b], alone[0], atol=1e-9)
         np.testing.assert_allclose(P_first[b], P_alone[0], atol=1e-12)
+
+
+def test_interpolated_boxes_are_motion_steps_not_footpoints(rng):
+    """Boxes the tracker filled into a gap carry no measurement: with ``interpolated_boxes:
+    predict`` (the default) the smoother steps the motion model through them.  A gap's boxes
+    40 px off (an interpolation across a turn) then leave the estimates there where the
+    detections on either side put them; taken as footpoints (``measure``) they drag the
+    estimates metres off."""
+    meas, truth = world(rng, frames=90, objects=6, px_noise=1.0, accel_psd=0.3, gps_noise=0.5)
+    gap = range(35, 60)
+    shifted = []
+    for m in meas:
+        tracks = list(m.tracks)
+        if m.frame in gap:
+            for j, o in enumerate(tracks):
+                if o.id % 2 == 0:
+                    uv = o.uv + np.array([0.0, 40.0])
+                    tracks[j] = dataclasses.replace(o, uv=uv, interpolated=True)
+        shifted.append(dataclasses.replace(m, tracks=tuple(tracks)))
+    err: dict[str, dict[bool, list[float]]] = {}
+    for mode in ("predict", "measure"):
+        est = Estimator(CAMERA, dataclasses.replace(EstimatorConfig(), interpolated_boxes=mode))
+        out = []
+        for m in shifted:
+            out += est.add_frame(m)
+        out += est.finish()
+        assert est.stats.recoveries == 0
+        err[mode] = {True: [], False: []}
+        for f in out:
+            for o in f.objects:
+                if o.id % 2 or not np.isfinite(o.world_p).all():
+                    continue
+                in_gap = f.frame in range(40, 55)  # (the gap's middle)
+                err[mode][in_gap].append(np.linalg.norm(o.world_p - truth[f.frame][1][o.id]))
+    assert len(err["predict"][True]) > 20
+    assert np.mean(err["predict"][True]) < 1.5 * np.mean(err["predict"][False]) + 0.1
+    assert np.mean(err["measure"][True]) > 4.0 * np.mean(err["predict"][True])

@@ -146,3 +146,13 @@ def test_track_confidence_drops_a_persistent_false_positive():
     # once found out, it stops
     late = kept.frame > 60
     assert not np.any(late & ~walker_rows), kept.frame[~walker_rows]
+
+
+def test_the_gap_filled_boxes_are_marked_interpolated():
+    """The estimator must know which boxes no detection stands behind."""
+    a = _walker(range(1, 31))
+    b = _walker(range(56, 90))
+    tracks = tnt_track(Boxes.concat([a, b]))
+    filled = set(range(31, 56))
+    assert set(tracks.frame[tracks.interpolated].tolist()) == filled
+    assert not (set(tracks.frame[~tracks.interpolated].tolist()) & filled)
