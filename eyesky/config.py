@@ -18,8 +18,10 @@ its default (tested).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import types
 import typing
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -141,6 +143,22 @@ def _convert(value: Any, tp: Any, key: str, where: str) -> Any:
     raise TypeError(f"unsupported config type {tp!r}")
 
 
+#: Longest list of known keys an unknown-key message spells out; past it, the closest ones.
+MAX_KNOWN_LISTED = 300
+
+
+def _known_keys(name: str, known: Iterable[str]) -> str:
+    """The keys a message about the unknown ``name`` suggests: all of them where they fit on
+    a line, else the closest few (the estimator alone has 40 keys: 1 kB of names)."""
+    keys = sorted(known)
+    listed = ", ".join(keys)
+    if len(listed) <= MAX_KNOWN_LISTED:
+        return f"known: {listed or 'none'}"
+    close = difflib.get_close_matches(name, keys, n=5, cutoff=0.5)
+    nearest = f"; closest: {', '.join(close)}" if close else ""
+    return f"{len(keys)} known keys{nearest}"
+
+
 def from_dict(cls: type[T], data: Any, where: str | Path, prefix: str = "") -> T:
     """Build the frozen dataclass ``cls`` from a mapping; unknown keys are errors."""
     where = str(where)
@@ -155,9 +173,7 @@ def from_dict(cls: type[T], data: Any, where: str | Path, prefix: str = "") -> T
     unknown = sorted(set(map(str, data)) - set(fields))
     if unknown:
         name = short_text(f"{prefix}.{unknown[0]}" if prefix else unknown[0], 60)
-        raise ConfigError(
-            where, f"unknown key '{name}' (known: {', '.join(sorted(fields)) or 'none'})"
-        )
+        raise ConfigError(where, f"unknown key '{name}' ({_known_keys(unknown[0], fields)})")
     kwargs = {}
     for name, f in fields.items():
         key = f"{prefix}.{name}" if prefix else name

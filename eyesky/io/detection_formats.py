@@ -255,6 +255,7 @@ def read_coco(
             continue  # a crowd or ignored region, not one object
         image = a["image_id"]
         if frames_of_image is not None:
+            _check_image_id(image, path, where, "image_id")
             if image not in frames_of_image:
                 raise DetectionsError(path, f"{where}: image_id {image!r} is not in 'images'")
             frame: float = frames_of_image[image]
@@ -280,11 +281,20 @@ def _coco_images(
         if not isinstance(im, dict) or "id" not in im or "file_name" not in im:
             raise DetectionsError(path, f"image {i + 1}: needs 'id' and 'file_name'")
         name = Path(str(im["file_name"]))
+        _check_image_id(im["id"], path, f"image {i + 1}", "id")
         try:
             out[im["id"]] = _frame_of_name(path, name.stem, frame_names)
         except DetectionsError as e:
             raise DetectionsError(path, f"image {i + 1} ({name}): {e.problem}") from None
     return out
+
+
+def _check_image_id(v: Any, path: Path, where: str, key: str) -> None:
+    """An image id is a number or a name: a list or an object can key no image."""
+    if isinstance(v, list | dict):
+        raise DetectionsError(
+            path, f"{where}: {key!r} must be a number or a string, not a {type(v).__name__}"
+        )
 
 
 def _coco_categories(path: Path, cats: list[Any]) -> ClassTable:

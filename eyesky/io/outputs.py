@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import logging
 import math
@@ -77,7 +78,13 @@ def read_tum(path: str | Path) -> Trajectory:
         raise EyeskyError(path, f"TUM rows have 8 columns (t x y z qx qy qz qw), got {a.shape[1]}")
     if not np.all(np.isfinite(a)):
         raise EyeskyError(path, "trajectory holds NaN or infinite values")
-    q = a[:, 4:8] / np.linalg.norm(a[:, 4:8], axis=1, keepdims=True)
+    norm = np.linalg.norm(a[:, 4:8], axis=1, keepdims=True)
+    bad = ~(norm[:, 0] > 1e-6)
+    if bad.any():  # normalised, it would be NaN
+        raise EyeskyError(
+            path, f"pose {int(np.flatnonzero(bad)[0]) + 1}: quaternion qx qy qz qw of zero length"
+        )
+    q = a[:, 4:8] / norm
     return Trajectory(a[:, 0].copy(), a[:, 1:4].copy(), q)
 
 
@@ -103,7 +110,11 @@ def read_objects_3d(path: str | Path) -> dict[tuple[int, int], tuple[str, np.nda
     if not path.is_file():
         raise EyeskyError(path, "objects_3d.csv not found")
     out: dict[tuple[int, int], tuple[str, np.ndarray]] = {}
-    with open(path, encoding="utf-8") as f:
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise EyeskyError(path, f"not UTF-8 text (byte {e.start})") from None
+    with io.StringIO(text, newline="") as f:
         reader = csv.DictReader(f)
         need = set(OBJECTS_3D_HEADER.split(","))
         if reader.fieldnames is None or not need <= set(reader.fieldnames):

@@ -156,6 +156,8 @@ def _parse_block(index: int, lines: list[str]) -> tuple[float | None, SrtBlock |
     pry = {m.group(1): tuple(float(m.group(k)) for k in (2, 3, 4)) for m in _PRY.finditer(body)}
     if not (math.isfinite(lat) and math.isfinite(lon)):
         return t, None
+    if not (abs(lat) <= 90.0 and abs(lon) <= 180.0):  # a digit or a decimal point lost
+        return t, None
     block = SrtBlock(
         index=index,
         t=t if t is not None else math.nan,
@@ -176,7 +178,8 @@ def read_srt(path: str | Path) -> SrtTrack:
     """Read a DJI SRT file; :class:`TelemetryError` naming the file for one without positions.
 
     A last block cut short (a file copied while recording) is dropped with a warning; so are
-    blocks without a position (lat/lon 0, 0 before a GPS fix, or a layout not known here).
+    blocks without a position (lat/lon 0, 0 before a GPS fix, one off the globe, |lat| > 90 or
+    |lon| > 180, or a layout not known here).
     """
     path = Path(path)
     if not path.is_file():

@@ -111,7 +111,7 @@ def _opencv(path: Path) -> Intrinsics | None:
 
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error:
+    except (cv2.error, SystemError):  # cv2's parser errors surface as either
         return None
     if not fs.isOpened():
         return None
