@@ -6,6 +6,8 @@ from __future__ import annotations
 import importlib.util
 import json
 import logging
+import signal
+import struct
 import sys
 import time
 from pathlib import Path
@@ -15,10 +17,11 @@ import pytest
 import yaml
 
 from eyesky.config import load_config
-from eyesky.errors import DetectionsError, EyeskyError, FlightError
+from eyesky.errors import DetectionsError, EyeskyError, FlightError, TelemetryError
 from eyesky.io.detections import read_detections
 from eyesky.io.importers.dji_srt import read_srt
 from eyesky.io.importers.intrinsics import read_intrinsics
+from eyesky.io.importers.ulog import read_ulog
 from eyesky.io.outputs import read_objects_3d, read_tum
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -108,6 +111,29 @@ def test_intrinsics_empty_yml(tmp_path):
     p.write_bytes(b"")
     with pytest.raises(FlightError, match="not an OpenCV calibration") as e:
         read_intrinsics(p)
+    _one_line(e, p)
+
+
+# --- ULog: pyulog looped forever on a message running past the end of the file ------------
+
+
+def test_ulog_message_past_the_end_is_an_error_not_a_hang(tmp_path):
+    # The header, then a message of 20000 bytes (corrupt: over 10000) with one byte too few
+    # after it: pyulog reads 19999, seeks back 20002 and lands on the same header again.
+    p = tmp_path / "t.ulg"
+    p.write_bytes(b"ULog\x01\x12\x35\x01" + bytes(8) + struct.pack("<HB", 20000, 0) + bytes(19999))
+
+    def hung(signum, frame):
+        raise AssertionError("read_ulog still reading after 30 s: a hang")
+
+    old = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(30)  # turns the old hang into a failure, no more
+    try:
+        with pytest.raises(TelemetryError, match="cannot parse as a PX4 ULog .*loops") as e:
+            read_ulog(p)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
     _one_line(e, p)
 
 

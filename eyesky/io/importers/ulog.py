@@ -13,6 +13,7 @@ median offset between the two.
 from __future__ import annotations
 
 import logging
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,44 @@ def _topic(ulog: Any, name: str) -> dict[str, np.ndarray] | None:
     return None
 
 
+class _NotAdvancing(Exception):
+    """pyulog went back to the same place of the file again and again: it would loop forever."""
+
+
+class _ForwardFile:
+    """A binary file that stops a reader looping in place.
+
+    pyulog 1.3's definitions loop, on an unknown message type near the end of the file, reads
+    fewer bytes than the header says and seeks back by the full size: it lands where it was
+    and reads the same bytes forever.  Its resync seeks back to advance by one byte, so the
+    places a relative backward seek lands on only grow while it makes progress; the same
+    place reached :data:`REVISITS` times is a loop, and raises :class:`_NotAdvancing`.
+    """
+
+    REVISITS = 3
+
+    def __init__(self, path: Path) -> None:
+        self._f = open(path, "rb")
+        self._landed: Counter[int] = Counter()
+
+    def read(self, n: int = -1) -> bytes:
+        return self._f.read(n)
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        pos = self._f.seek(offset, whence)
+        if whence == 1 and offset < 0:
+            self._landed[pos] += 1
+            if self._landed[pos] >= self.REVISITS:
+                raise _NotAdvancing(f"byte {pos}")
+        return pos
+
+    def close(self) -> None:
+        self._f.close()
+
+
 def read_ulog(path: str | Path) -> tuple[LogSamples, float]:
     """Read a ULog; returns (samples, boot-to-sample-clock offset [s]: add it to a boot time).
 
@@ -57,13 +96,20 @@ def read_ulog(path: str | Path) -> tuple[LogSamples, float]:
     path = Path(path)
     if not path.is_file():
         raise TelemetryError(path, "ULog file not found")
+    f = _ForwardFile(path)
     try:
-        ulog = ULog(str(path), message_name_filter_list=_TOPICS)
+        ulog = ULog(f, message_name_filter_list=_TOPICS)
+    except _NotAdvancing as e:
+        raise TelemetryError(
+            path, f"cannot parse as a PX4 ULog (corrupt: the parser loops at {e})"
+        ) from None
     except Exception as e:  # pyulog raises anything from struct.error to IndexError
         detail = (str(e).splitlines() or [""])[0]
         raise TelemetryError(
             path, f"cannot parse as a PX4 ULog ({type(e).__name__}: {detail})"
         ) from None
+    finally:
+        f.close()
     air = _topic(ulog, "vehicle_air_data")
     att = _topic(ulog, "vehicle_attitude")
     gps = _topic(ulog, "vehicle_gps_position") or _topic(ulog, "sensor_gps")
