@@ -8,6 +8,7 @@ import json
 import logging
 import signal
 import struct
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -112,6 +113,36 @@ def test_intrinsics_empty_yml(tmp_path):
     with pytest.raises(FlightError, match="not an OpenCV calibration") as e:
         read_intrinsics(p)
     _one_line(e, p)
+
+
+def test_intrinsics_yaml_root_a_list(tmp_path):
+    p = tmp_path / "k.yml"
+    p.write_text("%YAML:1.0\n---\n- 1\n- 2\n")  # cv2.error: isMap() asserted
+    with pytest.raises(FlightError, match="not an OpenCV calibration") as e:
+        read_intrinsics(p)
+    _one_line(e, p)
+
+
+def test_intrinsics_nul_bytes_refused_before_cv2_hangs(tmp_path):
+    # cv2.FileStorage loops in C on this header (no signal stops it): a subprocess, so the
+    # old hang fails the test instead of hanging it.
+    p = tmp_path / "k.yml"
+    p.write_bytes(
+        b"%YAML:\x00\x001.0\nimages:\n  -!lLeft00left\x00\x0003.jpg\n  -\x00\x00l06fet.j\n"
+        b"pg  - left14.jpg\n"
+    )  # what benchmarks.fuzz made of the chessboard calibration.yml
+    code = (
+        "import sys; from eyesky.io.importers.intrinsics import read_intrinsics\n"
+        "try: read_intrinsics(sys.argv[1])\n"
+        "except Exception as e: print(type(e).__name__, e)"
+    )
+    try:
+        r = subprocess.run(
+            [sys.executable, "-c", code, str(p)], capture_output=True, text=True, timeout=60
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail("read_intrinsics still reading after 60 s: a hang")
+    assert r.stdout.startswith(f"FlightError {p}: holds NUL bytes"), r.stdout + r.stderr
 
 
 # --- ULog: pyulog looped forever on a message running past the end of the file ------------

@@ -116,33 +116,40 @@ def _opencv(path: Path) -> Intrinsics | None:
     if not fs.isOpened():
         return None
     try:
-        k = None
-        for name in ("camera_matrix", "cameraMatrix", "K"):
-            node = fs.getNode(name)
-            if not node.empty() and node.isMap():
-                k = node.mat()
-                break
-        if k is None:
-            return None
-        d = None
-        for name in ("distortion_coefficients", "dist_coeffs", "distCoeffs", "D"):
-            node = fs.getNode(name)
-            if not node.empty():
-                d = node.mat()
-                break
-        w = h = None
-        if not fs.getNode("image_width").empty():
-            w, h = int(fs.getNode("image_width").real()), int(fs.getNode("image_height").real())
-        else:
-            for name in ("image_size", "imageSize"):
-                node = fs.getNode(name)
-                if not node.empty():
-                    m = node.mat()
-                    size = m.ravel() if m is not None else [node.at(i).real() for i in range(2)]
-                    w, h = int(size[0]), int(size[1])
-                    break
+        return _opencv_nodes(fs, path)
+    except cv2.error:  # a node of another type than asked (the root a list, not a map)
+        return None
     finally:
         fs.release()
+
+
+def _opencv_nodes(fs: Any, path: Path) -> Intrinsics | None:
+    """The camera matrix, distortion and image size in an open cv2.FileStorage."""
+    k = None
+    for name in ("camera_matrix", "cameraMatrix", "K"):
+        node = fs.getNode(name)
+        if not node.empty() and node.isMap():
+            k = node.mat()
+            break
+    if k is None:
+        return None
+    d = None
+    for name in ("distortion_coefficients", "dist_coeffs", "distCoeffs", "D"):
+        node = fs.getNode(name)
+        if not node.empty():
+            d = node.mat()
+            break
+    w = h = None
+    if not fs.getNode("image_width").empty():
+        w, h = int(fs.getNode("image_width").real()), int(fs.getNode("image_height").real())
+    else:
+        for name in ("image_size", "imageSize"):
+            node = fs.getNode(name)
+            if not node.empty():
+                m = node.mat()
+                size = m.ravel() if m is not None else [node.at(i).real() for i in range(2)]
+                w, h = int(size[0]), int(size[1])
+                break
     fx, fy, cx, cy = _from_k(k, path)
     return Intrinsics(w, h, fx, fy, cx, cy, _distortion(d, path))
 
@@ -180,6 +187,12 @@ def read_intrinsics(path: str | Path) -> Intrinsics:
         raise FlightError(path, "intrinsics file not found")
     if path.suffix.lower() == ".txt":
         return _colmap(path)
+    if b"\0" in path.read_bytes():  # cv2.FileStorage loops forever on "%YAML:\0\0..."
+        raise FlightError(
+            path,
+            "holds NUL bytes: not a text calibration (OpenCV YAML/XML, ROS camera_info or "
+            "COLMAP cameras.txt)",
+        )
     head = path.read_text(encoding="utf-8", errors="replace")[:200]
     got = _opencv(path) if head.lstrip().startswith(("%YAML", "<?xml", "<opencv")) else None
     if got is None:
