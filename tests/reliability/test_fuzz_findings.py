@@ -236,3 +236,21 @@ def test_classify(fuzz, tmp_path):
     assert (outcome, reason) == ("mishandled", "bad result: nan")
     outcome, reason = fuzz.classify(lambda: time.sleep(5), p, timeout_s=0.05)
     assert outcome == "mishandled" and reason.startswith("timeout")
+
+
+def test_an_opencv_file_its_parser_loops_on_is_stopped(tmp_path, monkeypatch):
+    """benchmarks.fuzz: cv2.FileStorage loops forever in C on this one (a damaged list after
+    "%Y%YAML:1.5"); it is parsed in a child process that is killed after the time limit."""
+    import eyesky.io.importers.intrinsics as intrinsics
+
+    monkeypatch.setattr(intrinsics, "OPENCV_TIMEOUT_S", 5.0)
+    p = tmp_path / "calib.yml"
+    p.write_bytes(
+        b"%Y%YAML:1.5\n  - \xffeft08.g\n  - left09g  \n.pj- left1\n"
+        b"  - le\xb1tRA_ID, MODHOLE 280 4640 \xcc\xcf\xcc\xd1\xca\xd1\x95\x8fgjpg"
+    )
+    t0 = time.monotonic()
+    with pytest.raises(FlightError, match="OpenCV's parser did not finish in 5 s") as e:
+        read_intrinsics(p)
+    assert str(p) in str(e.value) and "\n" not in str(e.value)
+    assert time.monotonic() - t0 < 30.0

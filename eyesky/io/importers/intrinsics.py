@@ -106,7 +106,53 @@ def _colmap(path: Path) -> Intrinsics:
     raise FlightError(path, "no camera line in this COLMAP cameras.txt")
 
 
+# cv2.FileStorage's parser can loop forever on a damaged file, inside C where no signal or
+# exception stops it (benchmarks.fuzz found "%Y%YAML:1.5" followed by a list): it runs in a
+# child process that is killed past this many seconds.
+OPENCV_TIMEOUT_S = 20.0
+
+
 def _opencv(path: Path) -> Intrinsics | None:
+    """The calibration in an OpenCV FileStorage file, None where cv2 cannot read one; parsed
+    in a child process (spawned: no lock of this one's threads is inherited) that is killed
+    after :data:`OPENCV_TIMEOUT_S`."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    recv, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_opencv_child, args=(str(path), send), daemon=True)
+    child.start()
+    send.close()
+    try:
+        if not recv.poll(OPENCV_TIMEOUT_S):
+            raise FlightError(
+                path, f"OpenCV's parser did not finish in {OPENCV_TIMEOUT_S:g} s: a damaged file?"
+            )
+        try:
+            kind, value = recv.recv()
+        except EOFError:  # the child died (a crash in cv2)
+            return None
+    finally:
+        if child.is_alive():
+            child.kill()
+        child.join()
+        recv.close()
+    if kind == "error":
+        raise FlightError(path, value)
+    return value
+
+
+def _opencv_child(path: str, conn: Any) -> None:
+    """In the child: ("ok", Intrinsics | None) or ("error", the problem) back to the parent."""
+    try:
+        conn.send(("ok", _opencv_read(Path(path))))
+    except FlightError as e:
+        conn.send(("error", e.problem))
+    finally:
+        conn.close()
+
+
+def _opencv_read(path: Path) -> Intrinsics | None:
     import cv2
 
     try:
