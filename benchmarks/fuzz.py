@@ -355,9 +355,12 @@ def _read_srt(p: Path) -> Any:
 
 
 def _read_intrinsics(p: Path) -> Any:
-    from eyesky.io.importers.intrinsics import read_intrinsics
+    import eyesky.io.importers.intrinsics as intrinsics
 
-    return read_intrinsics(p)
+    # OpenCV's parser runs in a child killed after this (a hang is one line, within the
+    # per-input limit here).
+    intrinsics.OPENCV_TIMEOUT_S = 3.0
+    return intrinsics.read_intrinsics(p)
 
 
 def _read_measurements(p: Path) -> Any:
