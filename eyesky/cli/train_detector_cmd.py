@@ -8,7 +8,7 @@ import argparse
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from eyesky.detect.train import TrainConfig
+    from eyesky.detect.config import TrainConfig
 
     d = TrainConfig()
     p = sub.add_parser(

@@ -4,6 +4,7 @@ become detections.  Dependency-free (no numpy, torch), like the other components
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -43,3 +44,35 @@ class DetectorConfig:
         positive(self, "nms_sigma")
         at_least(self, "candidates_per_level", 1)
         at_least(self, "max_detections", 1)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """``size``: a :data:`SPECS` name.  ``steps`` of ``batch`` crops of ``crop`` px; ``lr``
+    peak learning rate after ``warmup`` steps, cosine to ``lr * final_lr`` at the end.
+    ``flight_every``: every how many frames of a flight are used (neighbours are alike).
+    ``object_centred``: share of crops centred on an object; its class is drawn with
+    probability proportional to (objects of the class)^``class_power`` (0.5: a class with a
+    quarter of the pedestrians' objects is centred on half as often, not a quarter)."""
+
+    size: Literal["small", "paper"] = "small"
+    steps: int = 3000
+    batch: int = 8
+    crop: int = 320
+    lr: float = 2e-3
+    final_lr: float = 0.02
+    warmup: int = 100
+    weight_decay: float = 1e-4
+    box_loss: Literal["giou", "smooth_l1"] = "giou"
+    seed: int = 0
+    checkpoint_every: int = 100
+    flight_every: int = 1
+    threads: int = 1
+    object_centred: float = 0.7
+    class_power: float = 0.5
+
+    def lr_at(self, step: int) -> float:
+        if step < self.warmup:
+            return self.lr * (step + 1) / self.warmup
+        t = (step - self.warmup) / max(self.steps - self.warmup, 1)
+        return self.lr * (self.final_lr + (1 - self.final_lr) * 0.5 * (1 + math.cos(math.pi * t)))

@@ -14,17 +14,17 @@ plus ``optimizer`` and ``step``; the final weights file is the same without them
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
 
 from eyesky.detect.boxes import level_anchors
+from eyesky.detect.config import TrainConfig
 from eyesky.detect.data import Sample, load_samples, random_crop
 from eyesky.detect.detector import WEIGHTS_FORMAT, DetectorError, build_model, load_weights
 from eyesky.detect.losses import LossConfig, assign, detection_loss
@@ -37,38 +37,6 @@ __all__ = ["TrainConfig", "TrainResult", "checkpoint_path", "fit", "train_detect
 
 #: progress(step_done, steps_total, {"loss": ..., ...})
 Progress = Callable[[int, int, dict[str, Any]], None]
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """``size``: a :data:`SPECS` name.  ``steps`` of ``batch`` crops of ``crop`` px; ``lr``
-    peak learning rate after ``warmup`` steps, cosine to ``lr * final_lr`` at the end.
-    ``flight_every``: every how many frames of a flight are used (neighbours are alike).
-    ``object_centred``: share of crops centred on an object; its class is drawn with
-    probability proportional to (objects of the class)^``class_power`` (0.5: a class with a
-    quarter of the pedestrians' objects is centred on half as often, not a quarter)."""
-
-    size: Literal["small", "paper"] = "small"
-    steps: int = 3000
-    batch: int = 8
-    crop: int = 320
-    lr: float = 2e-3
-    final_lr: float = 0.02
-    warmup: int = 100
-    weight_decay: float = 1e-4
-    box_loss: Literal["giou", "smooth_l1"] = "giou"
-    seed: int = 0
-    checkpoint_every: int = 100
-    flight_every: int = 1
-    threads: int = 1
-    object_centred: float = 0.7
-    class_power: float = 0.5
-
-    def lr_at(self, step: int) -> float:
-        if step < self.warmup:
-            return self.lr * (step + 1) / self.warmup
-        t = (step - self.warmup) / max(self.steps - self.warmup, 1)
-        return self.lr * (self.final_lr + (1 - self.final_lr) * 0.5 * (1 + math.cos(math.pi * t)))
 
 
 @dataclass(frozen=True)
