@@ -162,28 +162,54 @@ def motion_from_boxes(prev: Array, cur: Array, max_shift: float | None = None) -
     return similarity(1.0, np.median(dv[near], axis=0))
 
 
+#: Camera motion is estimated on the images halved until their long side is at most this
+#: [px]: corners and optical flow at 960x540 cost ~37 ms a frame, three quarters of TNT's own
+#: per-frame work there, and a similarity between frames needs no full resolution.
+MOTION_MAX_SIDE = 640
+
+
 def motion_from_images(prev_gray: np.ndarray, cur_gray: np.ndarray, boxes: Array) -> Array | None:
     """Camera motion prev -> cur (2x3 partial affine) by sparse optical flow; None on failure.
 
     ``boxes``: the previous frame's detections (N, 4), masked out so that moving objects do
-    not vote.
+    not vote.  Measured on the images halved until their long side is at most
+    :data:`MOTION_MAX_SIDE` (the motion is returned in full-resolution pixels).
     """
     import cv2
 
+    f = 1
+    while max(prev_gray.shape[:2]) / f > MOTION_MAX_SIDE:
+        f *= 2
+    if f > 1:
+        size = (prev_gray.shape[1] // f, prev_gray.shape[0] // f)
+        prev_gray = cv2.resize(prev_gray, size, interpolation=cv2.INTER_AREA)
+        cur_gray = cv2.resize(cur_gray, size, interpolation=cv2.INTER_AREA)
     mask = np.full(prev_gray.shape[:2], 255, np.uint8)
-    for x, y, w, h in np.asarray(boxes).reshape(-1, 4).astype(int):
-        mask[max(y, 0) : max(y + h, 0), max(x, 0) : max(x + w, 0)] = 0
-    p0 = cv2.goodFeaturesToTrack(prev_gray, 400, 0.01, 8, mask=mask)
+    b = np.asarray(boxes, float).reshape(-1, 4)
+    if f == 1:
+        b = b.astype(int)
+        lo, hi = b[:, :2], b[:, :2] + b[:, 2:]
+    else:  # every pixel a box touches
+        lo = np.floor(b[:, :2] / f).astype(int)
+        hi = np.ceil((b[:, :2] + b[:, 2:]) / f).astype(int)
+    for (x0, y0), (x1, y1) in zip(lo, hi, strict=True):
+        mask[max(y0, 0) : max(y1, 0), max(x0, 0) : max(x1, 0)] = 0
+    p0 = cv2.goodFeaturesToTrack(prev_gray, 400, 0.01, max(8 // f, 4), mask=mask)
     if p0 is None or len(p0) < 8:
         return None
     p1, st, _ = cv2.calcOpticalFlowPyrLK(prev_gray, cur_gray, p0, None)
     good = st.reshape(-1) == 1
     if good.sum() < 8:
         return None
-    A, inl = cv2.estimateAffinePartial2D(p0[good], p1[good], method=cv2.RANSAC)
+    # RANSAC's 3 px inlier bound in full-resolution pixels
+    A, inl = cv2.estimateAffinePartial2D(
+        p0[good], p1[good], method=cv2.RANSAC, ransacReprojThreshold=3.0 / f
+    )
     if A is None or inl is None or inl.sum() < 6:
         return None
-    return np.asarray(A, dtype=float)
+    A = np.asarray(A, dtype=float)
+    A[:, 2] *= f  # (the linear part is the same at every scale)
+    return A
 
 
 # ---------------------------------------------------------------------------------------------

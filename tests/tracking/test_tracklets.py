@@ -48,6 +48,23 @@ def test_motion_from_images_recovers_a_known_shift(rng):
     np.testing.assert_allclose(A[:, :2], np.eye(2), atol=0.01)
 
 
+@pytest.mark.parametrize("size", [(540, 960), (1080, 1920)])
+def test_motion_from_large_images_is_measured_at_low_resolution(rng, size):
+    """Above MOTION_MAX_SIDE the images are halved first (4x less work a halving); the shift
+    comes back in full-resolution pixels, a moving object's box still masked out."""
+    h, w = size
+    base = cv2.GaussianBlur((rng.random((h, w)) * 255).astype(np.uint8), (9, 9), 0)
+    M = np.array([[1.0, 0.0, 11.3], [0.0, 1.0, -7.6]])
+    cur = cv2.warpAffine(base, M, (w, h))
+    box = np.array([[w // 4, h // 4, w // 3, h // 3]], float)
+    x, y, bw, bh = box[0].astype(int)
+    cur[y : y + bh, x : x + bw] = np.roll(cur[y : y + bh, x : x + bw], 25, axis=1)  # it moves
+    A = motion_from_images(base, cur, box)
+    assert A is not None
+    np.testing.assert_allclose(A[:, 2], [11.3, -7.6], atol=0.5)
+    np.testing.assert_allclose(A[:, :2], np.eye(2), atol=0.01)
+
+
 def _dets(rows):
     a = np.array(rows, dtype=float)
     return Boxes.from_arrays(frame=a[:, 0], ltwh=a[:, 1:5], score=np.full(len(a), 0.9))
