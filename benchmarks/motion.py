@@ -30,15 +30,9 @@ from eyesky.tracking import tracklets
 
 
 def _measure(prev: np.ndarray, cur: np.ndarray, boxes: np.ndarray, limit: int | None):
-    saved = tracklets.MOTION_MAX_SIDE
-    if limit is not None:
-        tracklets.MOTION_MAX_SIDE = limit
-    try:
-        t0 = time.perf_counter()
-        A = tracklets.motion_from_images(prev, cur, boxes)
-        return A, time.perf_counter() - t0
-    finally:
-        tracklets.MOTION_MAX_SIDE = saved
+    t0 = time.perf_counter()
+    A = tracklets.motion_from_images(prev, cur, boxes, max_side=limit)
+    return A, time.perf_counter() - t0
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -168,17 +168,21 @@ def motion_from_boxes(prev: Array, cur: Array, max_shift: float | None = None) -
 MOTION_MAX_SIDE = 640
 
 
-def motion_from_images(prev_gray: np.ndarray, cur_gray: np.ndarray, boxes: Array) -> Array | None:
+def motion_from_images(
+    prev_gray: np.ndarray, cur_gray: np.ndarray, boxes: Array, max_side: int | None = None
+) -> Array | None:
     """Camera motion prev -> cur (2x3 partial affine) by sparse optical flow; None on failure.
 
     ``boxes``: the previous frame's detections (N, 4), masked out so that moving objects do
     not vote.  Measured on the images halved until their long side is at most
-    :data:`MOTION_MAX_SIDE` (the motion is returned in full-resolution pixels).
+    ``max_side`` (default :data:`MOTION_MAX_SIDE`; the motion is returned in full-resolution
+    pixels).
     """
     import cv2
 
+    limit = MOTION_MAX_SIDE if max_side is None else max_side
     f = 1
-    while max(prev_gray.shape[:2]) / f > MOTION_MAX_SIDE:
+    while max(prev_gray.shape[:2]) / f > limit:
         f *= 2
     if f > 1:
         size = (prev_gray.shape[1] // f, prev_gray.shape[0] // f)
