@@ -100,6 +100,13 @@ class FrameChecks:
         for kind, flag in (("frozen", frozen), ("overexposed", over), ("low_detail", low)):
             self._flags[kind].append(flag)
 
+    @property
+    def frozen(self) -> bool:
+        """Whether the latest :meth:`image` repeats the one before it (a stalled camera's copy:
+        no new measurement in it)."""
+        flags = self._flags["frozen"]
+        return bool(flags and flags[-1])
+
     def vo(self, status: str) -> None:
         """The VO's status for the frame (``eyesky.frontend.vo.VoStatus``)."""
         if status == "lost":

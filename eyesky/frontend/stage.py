@@ -62,7 +62,10 @@ class FrameContext:
 
     ``state``: the camera pose from telemetry; ``vo``: the VO step from the previous frame
     (None: no VO, or lost); ``vo_pose``: (4, 4) world_T_cam from VO in the world's ENU, or None;
-    ``ground``: plane observations made at this frame.
+    ``ground``: plane observations made at this frame; ``frozen``: the image repeats the one
+    before (a camera stall, :class:`~eyesky.frontend.frame_checks.FrameChecks`): it measures
+    nothing, so it has no VO step, adds nothing to the ground's window and its tracks'
+    boxes are not footpoints.
     """
 
     frame: int
@@ -70,6 +73,7 @@ class FrameContext:
     vo: RelativePose | None = None
     vo_pose: Array | None = None
     ground: tuple[GroundObservation, ...] = ()
+    frozen: bool = False
 
 
 @dataclass(frozen=True)
@@ -97,6 +101,7 @@ class Frontend:
         self.lost = 0
         self._offset: Array | None = None
         self._turning = False  # in a stretch without baseline (FrameChecks.motion)
+        self._stalled = False  # the last frame was a frozen copy (FrameChecks.frozen)
         self._gps_v: tuple[float, Array] | None = None  # the last GPS velocity fix (t, v)
         # a new map's scale check: [GPS distance, VO distance, frames] (None: none running)
         self._scale: list[float] | None = None
@@ -125,8 +130,17 @@ class Frontend:
         tel = self.telemetry
         state = tel.state(i)
         self.checks.image(image)
+        # A stalled camera repeats its last image while the drone flies on: the VO passes
+        # over the copies, and the first new image's step spans the whole stall, which is
+        # not a step between frames (telemetry bridges them).
+        frozen, after_stall = self.checks.frozen, self._stalled
+        self._stalled = frozen
         if self.vo is None:
-            return FrameContext(frame, state)
+            return FrameContext(frame, state, frozen=frozen)
+        if frozen:
+            self.vo.skip()
+            self.checks.vo("skipped")  # the VO's state stands as it was
+            return FrameContext(frame, state, frozen=True)
         baro = float(tel.baro_alt[i]) if np.isfinite(tel.baro_alt[i]) else None
         vf = self.vo.track(
             image, float(tel.times[i]), state.world_R_cam if state.valid else None, baro
@@ -137,17 +151,19 @@ class Frontend:
         relative = vf.relative
         if self._no_baseline(i, state, vf.world_T_cam) and relative is not None:
             relative = None  # the estimator bridges the frame with telemetry
+        if after_stall:
+            relative = None
         self._check_scale(i, vf.status, vf.relative)
         pose = vf.world_T_cam
         if pose is None:
-            return FrameContext(frame, state, relative)
+            return FrameContext(frame, state, relative, frozen=frozen)
         if self._offset is None:
             gps = tel.gps_enu[i]
             xy = gps[:2] if np.all(np.isfinite(gps[:2])) else np.zeros(2)
             self._offset = np.r_[xy - pose[:2, 3], 0.0]
         pose = pose.copy()
         pose[:3, 3] += self._offset
-        return FrameContext(frame, state, relative, pose)
+        return FrameContext(frame, state, relative, pose, frozen=frozen)
 
     def _velocity(self, i: int) -> Array | None:
         """The camera's velocity at row ``i`` from the last GPS velocity fix (at most 0.5 s
@@ -248,7 +264,7 @@ class Frontend:
         """``ctx`` with the ground-plane observations under ``boxes`` (every
         ``frontend.ground.every`` frames; the detections, as the frame's tracks may come frames
         later)."""
-        if self.ground_estimator is None:
+        if self.ground_estimator is None or ctx.frozen:  # a copy: no parallax, wrong depths
             return ctx
         points = None
         if self.vo is not None and ctx.vo_pose is not None and self._offset is not None:
@@ -285,7 +301,7 @@ class Frontend:
                     tracks.ltwh[j].copy(),
                     float(tracks.score[j]),
                     int(regions[j]),
-                    bool(tracks.interpolated[j]),
+                    bool(tracks.interpolated[j]) or ctx.frozen,
                 )
                 for j in range(len(tracks))
             ),

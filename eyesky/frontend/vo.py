@@ -553,6 +553,7 @@ class VisualOdometry:
         self._prev_T: Array | None = None  # world_T_cam of the previous frame
         self._velocity = np.eye(4)  # prev_T_cur of the last step (constant-velocity prior)
         self._has_velocity = False
+        self._skipped = 0  # frames skipped since the previous one (skip): the next step spans them
         self._scale_ratios: list[float] = []
         self._init_R0: Array | None = None  # the attitude that fixed the world axes
 
@@ -644,6 +645,14 @@ class VisualOdometry:
             logger.warning("VO failed on the frame at %.3f s (%s): re-initialising", time, e)
             self._lose()
             return VoFrame(None, VoStatus.LOST, False, 0, None)
+
+    def skip(self) -> None:
+        """Pass over a frame that brings no new image (a stalled camera's copy of the last
+        one): the next :meth:`track` aligns against the last image tracked, its motion prior
+        the constant velocity over every frame since, and its ``relative`` spans them all.
+        While initialising, the frame is simply not seen."""
+        if self.state is not VoStatus.INIT:
+            self._skipped += 1
 
     # --- initialisation ---------------------------------------------------------------------
 
@@ -856,8 +865,10 @@ class VisualOdometry:
         # The motion prior: constant velocity in translation, no rotation.  Gimbal shake
         # reverses its rotation within a few frames, and extrapolating it started the
         # alignment on the wrong side of a flat valley (see refine_pose) that then diverged.
+        steps, self._skipped = 1 + self._skipped, 0  # frames since the previous image
         prior = self._velocity.copy()
         prior[:3, :3] = np.eye(3)
+        prior[:3, 3] *= steps
         cur_T_prev, photometric, n_used = sparse_image_alignment(
             self._prev_pyr,
             pyr,
@@ -867,7 +878,7 @@ class VisualOdometry:
             self.camera,
             c,
             prior_t=inv_T(prior)[:3, 3] if self._has_velocity else None,
-            prior_sigma=c.align_velocity_sigma,
+            prior_sigma=c.align_velocity_sigma * steps,
         )
         if n_used < c.min_tracked or not (photometric <= c.max_photometric):
             return self._lost(f"alignment: {n_used} patches, residual {photometric:.1f}")
@@ -898,8 +909,8 @@ class VisualOdometry:
         if use.sum() < c.min_tracked:
             return self._lost(f"feature alignment: {use.sum()} features")
         # 3. pose refinement on the reprojection error, then outlier rejection.
-        prior_c = (self._prev_T @ self._velocity)[:3, 3] if self._has_velocity else None
-        sig_c = c.refine_velocity_sigma
+        prior_c = (self._prev_T @ prior)[:3, 3] if self._has_velocity else None
+        sig_c = c.refine_velocity_sigma * steps
         cur_T_world, res, Hinv = refine_pose(
             Xall[use], uv[use], cur_T_world, self.camera, c.refine_iter, 1.5, prior_c, sig_c
         )
@@ -913,7 +924,8 @@ class VisualOdometry:
             )
         world_T_cur = inv_T(cur_T_world)
         rel = prev_T_world @ world_T_cur
-        self._velocity = rel
+        self._velocity = rel.copy()
+        self._velocity[:3, 3] /= steps  # per frame
         self._has_velocity = True
         # 4. depth filters of every feature, then keyframe selection.
         keep = (inl | (ok & ~pts)) & (feat.age < c.seed_max_age) | inl

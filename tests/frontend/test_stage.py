@@ -104,3 +104,36 @@ def test_a_new_map_is_rescaled_to_the_gps_speed(flight: Path) -> None:
     n = SCALE_CHECK_FRAMES + 2
     ratio = np.median(fast.steps[n:]) / np.median(same.steps[n:])  # type: ignore[attr-defined]
     assert ratio == pytest.approx(1.3, rel=0.05)
+
+
+def test_a_stalled_cameras_copies_measure_nothing(grass):
+    """Frames 30-39 repeat frame 29's image (a camera stall; the drone flies on).  The VO
+    passes over the copies and tracks the first new image against frame 29, on a motion
+    prior over the whole stall, so it is not lost; that step spans the stall, so it is not
+    given as a step between frames.  The copies add nothing to the ground's window, and
+    their tracks' boxes are not footpoints."""
+    flight = load_flight(grass)
+    frames = open_frames(flight.root / flight.manifest.video, fps=flight.manifest.fps)
+    tel = frame_telemetry(flight, len(frames), frames.fps)
+    fe = Frontend(flight.camera, PipelineConfig().frontend, tel)
+    dets = flight.detections.by_frame()
+    stall = range(30, 40)
+    ctxs, window = {}, {}
+    for k in range(1, len(frames) + 1):
+        image = frames.read(29 if k in stall else k)
+        boxes = dets.get(k, Boxes.empty())
+        ctx = fe.ground(fe.track(k, image), image, boxes)
+        ctxs[k] = ctx
+        assert fe.ground_estimator is not None
+        window[k] = len(fe.ground_estimator._frames)
+        m = fe.measure(ctx, boxes)
+        assert all(o.interpolated == (k in stall) for o in m.tracks)
+    assert all(ctxs[k].frozen == (k in stall) for k in ctxs)
+    assert ctxs[29].vo is not None and fe.lost == 0
+    for k in (*stall, 40):
+        assert ctxs[k].vo is None  # no step between the stall's frames is known
+    assert all(ctxs[k].vo_pose is not None for k in range(40, 71))  # never lost
+    assert all(ctxs[k].vo is not None for k in range(41, 71))
+    assert window[39] == window[29]  # the copies never entered the ground's window
+    assert len(dets.get(35, Boxes.empty())) > 0  # there were boxes to keep out
+    assert fe.faults()[0].kind == "frozen"
