@@ -1,6 +1,7 @@
 """``eyesky track DETECTIONS --out TRACKS [--format mot|visdrone] [--video VIDEO_OR_DIR]
-[--width W --height H] [--fps F]``: 2D tracking alone (TNT by default; ``tracker.method: iou``
-in ``--config`` for the IoU one)."""
+[--width W --height H] [--fps F] [--force]``: 2D tracking alone (TNT by default;
+``tracker.method: iou`` in ``--config`` for the IoU one); an existing TRACKS file is replaced
+only with ``--force``."""
 
 from __future__ import annotations
 
@@ -53,6 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="YAML overriding configs/default.yaml (tracker, tnt keys; default: none)",
     )
+    p.add_argument("--force", action="store_true", help="replace a tracks file already at --out")
     p.set_defaults(func=run)
 
 
@@ -70,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
         raise EyeskyError(out, "--out is a folder; give the tracks file to write (e.g. tracks.txt)")
     if not out.parent.is_dir():
         raise EyeskyError(out, f"--out: the folder {out.parent} does not exist")
+    if out.exists() and not args.force:
+        raise EyeskyError(out, "exists already; --force replaces it, or give another --out file")
     if args.fps is not None and not args.fps > 0:
         raise EyeskyError("--fps", f"expected a positive frame rate, got {args.fps}")
     if (args.width is None) != (args.height is None):

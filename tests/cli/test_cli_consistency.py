@@ -122,13 +122,12 @@ def test_track_width_height_check_the_boxes(tmp_path, capsys, caplog):
     assert code == 0 and out.is_file()
     assert "1 of 3 boxes lie off the 640x480 image" in caplog.text and "frames 3" in caplog.text
     caplog.clear()
+    argv = ["track", str(dets), "--out", str(out), "--force"]
     with caplog.at_level("WARNING", logger="eyesky"):
-        assert (
-            main(["track", str(dets), "--out", str(out), "--width", "800", "--height", "480"]) == 0
-        )
+        assert main([*argv, "--width", "800", "--height", "480"]) == 0
     assert "off the" not in caplog.text
     capsys.readouterr()
-    assert main(["track", str(dets), "--out", str(out), "--width", "640"]) == 1
+    assert main([*argv, "--width", "640"]) == 1
     assert "--width/--height: give both" in capsys.readouterr().err
 
 
@@ -141,7 +140,7 @@ def test_track_size_must_match_the_video(tmp_path, capsys):
         cv2.imwrite(str(frames / f"{k:06d}.png"), np.zeros((48, 64, 3), np.uint8))
     dets = tmp_path / "d.txt"
     dets.write_text("1,-1,10,10,20,20,0.9,-1,-1,-1\n2,-1,11,10,20,20,0.9,-1,-1,-1\n")
-    argv = ["track", str(dets), "--out", str(tmp_path / "t.txt"), "--video", str(frames)]
+    argv = ["track", str(dets), "--out", str(tmp_path / "t.txt"), "--video", str(frames), "--force"]
     assert main([*argv, "--fps", "10"]) == 0
     assert main([*argv, "--fps", "10", "--width", "64", "--height", "48"]) == 0
     capsys.readouterr()

@@ -37,6 +37,16 @@ def test_track_out_in_a_missing_folder(tmp_path, capsys):
     _one_line_error(capsys, code, "does not exist")
 
 
+def test_track_does_not_replace_a_tracks_file_without_force(tmp_path, capsys):
+    out = tmp_path / "t.txt"
+    out.write_text("1,7,0,0,5,5,1,-1,-1,-1\n")
+    code = main(["-q", "track", str(_dets(tmp_path)), "--out", str(out)])
+    _one_line_error(capsys, code, "exists already; --force replaces it")
+    assert out.read_text() == "1,7,0,0,5,5,1,-1,-1,-1\n"  # untouched
+    assert main(["-q", "track", str(_dets(tmp_path)), "--out", str(out), "--force"]) == 0
+    assert "1,7," not in out.read_text()  # replaced
+
+
 def test_track_negative_fps(tmp_path, capsys):
     code = main(["track", str(_dets(tmp_path)), "--out", str(tmp_path / "t.txt"), "--fps", "-3"])
     _one_line_error(capsys, code, "expected a positive frame rate")
