@@ -202,3 +202,36 @@ def test_pure_rotation_is_no_baseline_and_its_vo_steps_are_not_used(tmp_path: Pa
     inside = [r for r in rows if f["start_s"] <= r["time"] <= f["end_s"]]
     assert len(inside) > 20 and all(r["vo"] is None for r in inside)
     assert any(r["vo"] is not None for r in rows if r["time"] > f["end_s"] + 0.5)
+
+
+#: The kinds ``test_simulated_fault_is_reported`` leaves out, all in one 3 s flight (one run,
+#: not seven): each window and the (sensor, kind) in summary.json that must report it.
+MORE_FAULTS = [
+    (Fault("no_detections", 0.2, 1.2), "detections", "missing"),
+    (Fault("blur", 0.2, 0.3), "camera", "low_detail"),
+    (Fault("whiteout", 0.7, 0.3), "camera", "overexposed"),
+    (Fault("baro_dropout", 0.5, 1.0), "baro", "dropout"),
+    (Fault("dropped_frames", 1.5, 1.0), "camera", "frozen"),  # 30 frames
+    (Fault("gps_loss", 1.6, 1.0), "gps", "dropout"),
+    (Fault("textureless", 2.6, 0.3), "camera", "low_detail"),
+]
+
+
+def test_the_other_simulated_faults_are_reported_in_one_run(tmp_path: Path) -> None:
+    flight = tmp_path / "flight"
+    faults = [f for f, _, _ in MORE_FAULTS]
+    simulate_flight(flight, "grass", seed=5, frames=90, width=W, height=H, faults=faults)
+    out = tmp_path / "run"
+    run_flight(flight, out)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "complete" and s["frames_done"] == 90
+    assert (out / "tracks.txt").read_text().strip(), "no tracks written"
+    for fault, sensor, kind in MORE_FAULTS:
+        tol = 0.21 if sensor == "gps" else 0.1  # 5 Hz GPS
+        found = [
+            f
+            for f in _faults(s, sensor)
+            if f["kind"] == kind and abs(f["start_s"] - fault.start_s) <= tol
+        ]
+        assert len(found) == 1, (fault, s["faults"])
+        assert found[0]["end_s"] == pytest.approx(fault.end_s, abs=max(tol, 1.5 / FPS))
