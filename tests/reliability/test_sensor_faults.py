@@ -74,12 +74,28 @@ def _faults(summary: dict, sensor: str) -> list[dict]:
     return [f for f in summary["faults"] if f["sensor"] == sensor]
 
 
-def test_clean_flight_reports_no_fault(clean: Path, tmp_path: Path) -> None:
-    assert _run(clean, tmp_path)["faults"] == []
+@pytest.fixture(scope="module")
+def clean_run(clean: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("clean_run")
+    _run(clean, out)
+    return out / "run"
+
+
+def _horizontal_sigma(run: Path) -> float:
+    """The median east/north standard deviation [m] of the run's objects."""
+    from eyesky.io.outputs import read_objects
+
+    sigma = np.array([o.sigma[:2] for o in read_objects(run / "objects.csv")])
+    assert len(sigma) and np.isfinite(sigma).all()
+    return float(np.median(sigma))
+
+
+def test_clean_flight_reports_no_fault(clean_run: Path) -> None:
+    assert json.loads((clean_run / "summary.json").read_text())["faults"] == []
 
 
 @pytest.mark.parametrize("offline", [False, True], ids=["online", "offline"])
-def test_no_gps(clean: Path, tmp_path: Path, offline: bool) -> None:
+def test_no_gps(clean: Path, clean_run: Path, tmp_path: Path, offline: bool) -> None:
     flight = _copy(clean, tmp_path)
     _rewrite_log(flight, lambda kind, t: kind not in GPS_MESSAGES)
     s = _run(flight, tmp_path, offline)
@@ -90,6 +106,9 @@ def test_no_gps(clean: Path, tmp_path: Path, offline: bool) -> None:
         pytest.approx(VIDEO_END, abs=1e-3),
     )
     assert s["telemetry"]["gps"] == 0 and s["telemetry"]["home"] is None
+    # honest about it: without GPS the objects' horizontal uncertainty grows (measured 2.5 m
+    # clean, 4.0 m without GPS, online and offline)
+    assert _horizontal_sigma(tmp_path / "run") > 1.3 * _horizontal_sigma(clean_run)
 
 
 def test_no_barometer(clean: Path, tmp_path: Path) -> None:
