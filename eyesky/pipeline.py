@@ -272,12 +272,14 @@ class RunState:
         self.load_s = time.perf_counter() - self.started
         missing = self.telemetry.missing
         if len(missing):
+            flat = self.config.localizer.method == "flat"
             logger.warning(
-                "%s: no barometer/attitude sample at %d of %d frames (first: %d): no 3D there",
+                "%s: no barometer/attitude sample at %d of %d frames (first: %d): %s",
                 self.flight.telemetry.source,
                 len(missing),
                 len(self.telemetry),
                 missing[0] + 1,
+                "no 3D there" if flat else "3D there only as far as VO carries the camera on",
             )
 
     @contextmanager

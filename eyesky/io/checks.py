@@ -44,7 +44,8 @@ class InputWarnings:
     ``duplicate_detections``: detection rows dropped as exact repeats of an earlier row;
     ``detections_off_image``: boxes whose centre lies outside the image; ``detections_beyond_
     video``: boxes on frames after the video's last; ``frames_outside_log``: frames whose time
-    lies before the log's first sample or after its last (no telemetry there: no 3D).
+    lies before the log's first sample or after its last (no telemetry there: no 3D with the
+    flat localiser, only what VO carries on with the joint one).
     ``no_attitude``: the log holds no attitude at all (no 3D anywhere).
     """
 
@@ -168,7 +169,8 @@ def check_log_overlap(
     if len(outside):
         logger.warning(
             "%s: frames %s (%d of %d) lie outside the log %s's time span (%.3f to %.3f s): "
-            "no telemetry there, no 3D",
+            "no telemetry there (no 3D with the flat localiser, only what VO carries on with "
+            "the joint one)",
             video,
             frame_ranges(outside + 1),
             len(outside),

@@ -8,13 +8,14 @@ import logging
 import shutil
 import struct
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 
 from eyesky.cli.main import main
 from eyesky.errors import TelemetryError
 from eyesky.io.flight import load_flight
-from eyesky.io.outputs import read_summary
+from eyesky.io.outputs import read_objects, read_summary
 from eyesky.sim import simulate_flight
 
 FRAMES = 30
@@ -107,8 +108,16 @@ def test_partial_overlap_and_odd_detections_are_warned_and_counted(flight, tmp_p
     assert s.warnings.no_attitude is False
     raw = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert raw["warnings"]["frames_outside_log"] == 10  # the file as outside tools read it
-    frames = {int(r.split(",")[0]) for r in (tmp_path / "run" / "tracks.txt").read_text().split()}
+    rows = (tmp_path / "run" / "tracks.txt").read_text().split()
+    frames = {int(r.split(",")[0]) for r in rows}
     assert max(frames) == FRAMES  # the frames outside the log keep their 2-D tracks
+    # Without telemetry there the joint localiser has VO alone: it says so, and its objects'
+    # height is no longer known to the barometer's decimetres (measured 0.07 -> 2.0 m).
+    assert "3D there only as far as VO carries the camera on" in log
+    sigma_up = {o.frame: o.sigma[2] for o in read_objects(tmp_path / "run" / "objects.csv")}
+    inside = np.median([v for f, v in sigma_up.items() if f <= 10])
+    after = [v for f, v in sigma_up.items() if f > FRAMES - 10]
+    assert after and np.nanmin(after) > 5 * inside
 
 
 def _without(src, dst, kinds):
