@@ -149,6 +149,25 @@ def test_log_shorter_than_the_video(clean: Path, tmp_path: Path) -> None:
         assert f["end_s"] == pytest.approx(VIDEO_END, abs=1e-3)
 
 
+def test_a_first_frame_time_2_s_late_runs_and_says_where_the_log_ends(
+    clean: Path, tmp_path: Path
+) -> None:
+    """The manifest's first_frame_time 2 s late, trusted as given (``clock_sync: manifest``):
+    the frames read telemetry 2 s on, past the log's end for the last of them.  This crashed
+    the estimator (a write into gtsam's read-only translation); now the run completes and
+    names the stretch without telemetry."""
+    flight = _copy(clean, tmp_path)
+    manifest = flight / "flight.yaml"
+    doc = yaml.safe_load(manifest.read_text())
+    doc["first_frame_time"] = float(doc["first_frame_time"]) + 2.0
+    doc["clock_sync"] = "manifest"
+    manifest.write_text(yaml.safe_dump(doc))
+    s = _run(flight, tmp_path)
+    missing = [f for f in s["faults"] if f["kind"] == "missing"]
+    assert missing, s["faults"]
+    assert all(f["end_s"] == pytest.approx(VIDEO_END, abs=1e-3) for f in missing)
+
+
 @pytest.mark.parametrize(
     "fault, sensor, kind",
     [
