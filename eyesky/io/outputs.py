@@ -23,6 +23,7 @@ import numpy as np
 
 from eyesky.errors import EyeskyError
 from eyesky.frames import enu_to_geodetic
+from eyesky.io._cut import drop_cut_line, split_last_line
 from eyesky.io.checks import InputWarnings
 from eyesky.io.detections import format_track_row
 from eyesky.records import (
@@ -63,13 +64,42 @@ def write_tum(path: str | Path, traj: Trajectory) -> None:
             f.write(format_tum_row(float(traj.t[i]), traj.world_p_cam[i], traj.world_q_cam[i]))
 
 
+def _tum_row_whole(line: bytes) -> bool:
+    """Whether a TUM file's last line, without its newline, is whole: blank, a comment, or 8
+    finite numbers with a unit quaternion (within 1e-3: a ``qw`` cut to its first digits,
+    ``0.9`` of ``0.92387953``, still reads as a number, and would turn the camera)."""
+    try:
+        s = line.decode("utf-8").split("#")[0]
+        a = np.array([float(x) for x in s.split()])
+    except ValueError:
+        return False
+    if a.size == 0:
+        return True
+    return (
+        a.size == 8 and bool(np.all(np.isfinite(a))) and bool(abs(np.linalg.norm(a[4:]) - 1) < 1e-3)
+    )
+
+
 def read_tum(path: str | Path) -> Trajectory:
-    """Read a TUM trajectory file (``#`` comments allowed)."""
+    """Read a TUM trajectory file (``#`` comments allowed).
+
+    A last line cut short by a killed run (no newline, not a pose with a unit quaternion) is
+    dropped with a warning (:mod:`eyesky.io._cut`); a bad line elsewhere is an error."""
     path = Path(path)
     if not path.is_file():
         raise EyeskyError(path, "trajectory file not found")
     try:
-        a = np.loadtxt(path, comments="#", ndmin=2)
+        data = path.read_bytes()
+    except OSError as e:
+        raise EyeskyError(path, f"cannot read the file ({e.strerror})") from None
+    head, last, k = split_last_line(data)
+    if last and not _tum_row_whole(last):
+        drop_cut_line(path, k)
+        data = head
+    if not data.strip():  # a run killed before its first pose (loadtxt would warn)
+        return Trajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 4)))
+    try:
+        a = np.loadtxt(io.BytesIO(data), comments="#", ndmin=2)
     except ValueError as e:
         raise EyeskyError(path, f"not a TUM trajectory ({e})") from None
     if a.size == 0:
@@ -174,41 +204,66 @@ def format_object_row(o: ObjectEstimate) -> str:
     )
 
 
+def _num(s: str | None) -> float:
+    return float(s) if s not in ("", None) else math.nan
+
+
+def _object_row(r: dict[str, Any]) -> ObjectEstimate:
+    """One ``objects.csv`` row (a dict by header name) -> :class:`ObjectEstimate`; a bad value
+    raises ``ValueError`` or ``TypeError``."""
+    geo = None
+    if r["lat"] not in ("", None):
+        geo = (_num(r["lat"]), _num(r["lon"]), _num(r["alt"]))
+    return ObjectEstimate(
+        frame=int(r["frame"]),
+        time=float(r["time"]),
+        id=int(r["id"]),
+        category=r["class"],
+        world_p_obj=np.array([_num(r["east"]), _num(r["north"]), _num(r["up"])]),
+        sigma=np.array([_num(r["sigma_east"]), _num(r["sigma_north"]), _num(r["sigma_up"])]),
+        range_m=_num(r["range_m"]),
+        geodetic=geo,
+    )
+
+
 def read_objects(path: str | Path) -> list[ObjectEstimate]:
-    """Read ``objects.csv`` back (empty fields -> NaN / None)."""
+    """Read ``objects.csv`` back (empty fields -> NaN / None).
+
+    A last line cut short by a killed run (no newline, not a full row) is dropped with a
+    warning (:mod:`eyesky.io._cut`); a bad line elsewhere is an error."""
     path = Path(path)
     if not path.is_file():
         raise EyeskyError(path, "objects.csv not found")
-
-    def num(s: str) -> float:
-        return float(s) if s not in ("", None) else math.nan
-
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise EyeskyError(path, f"cannot read the file ({e.strerror})") from None
+    head, last, k_last = split_last_line(data)
+    if not head:  # the header alone (or nothing): read as it is
+        head, last = data, b""
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise EyeskyError(path, f"not UTF-8 text (byte {e.start})") from None
     out = []
-    with open(path, encoding="utf-8") as f:
+    with io.StringIO(text, newline="") as f:
         reader = csv.DictReader(f)
-        if reader.fieldnames is None or ",".join(reader.fieldnames) != OBJECTS_HEADER:
+        names = reader.fieldnames
+        if names is None or ",".join(names) != OBJECTS_HEADER:
             raise EyeskyError(path, f"header must be {OBJECTS_HEADER}")
         for k, r in enumerate(reader, start=2):
             try:
-                geo = None
-                if r["lat"] not in ("", None):
-                    geo = (num(r["lat"]), num(r["lon"]), num(r["alt"]))
-                out.append(
-                    ObjectEstimate(
-                        frame=int(r["frame"]),
-                        time=float(r["time"]),
-                        id=int(r["id"]),
-                        category=r["class"],
-                        world_p_obj=np.array([num(r["east"]), num(r["north"]), num(r["up"])]),
-                        sigma=np.array(
-                            [num(r["sigma_east"]), num(r["sigma_north"]), num(r["sigma_up"])]
-                        ),
-                        range_m=num(r["range_m"]),
-                        geodetic=geo,
-                    )
-                )
+                out.append(_object_row(r))
             except (TypeError, ValueError):
                 raise EyeskyError(path, f"line {k}: bad value") from None
+    if last:
+        try:  # a cut row: short of fields, or a value cut to nothing a number reads
+            fields = next(csv.reader([last.decode("utf-8").rstrip("\r")]), [])
+            if len(fields) != len(names):
+                raise ValueError("a short row")
+            out.append(_object_row(dict(zip(names, fields, strict=True))))
+        except (TypeError, ValueError, csv.Error):  # UnicodeDecodeError is a ValueError
+            drop_cut_line(path, k_last)
     return out
 
 
@@ -552,11 +607,12 @@ def read_frame_measurements(path: str | Path) -> list[FrameMeasurements]:
 def _measurement_records(path: str | Path) -> Iterator[tuple[dict[str, Any], FrameMeasurements]]:
     """The records of ``measurements.jsonl``, raw and parsed, each checked.
 
-    A last line cut short by a killed run is skipped; a bad line elsewhere is an error naming
-    the line and the key (:meth:`FrameMeasurements.from_json`).  Records must come in frame
-    order with increasing times (the writer's order): a record repeating an earlier frame is
-    dropped with a warning (a run appended twice), one going back in frame or time is an
-    error (the file was edited or concatenated out of order; sorting it would hide that).
+    A last line cut short by a killed run (no newline, not JSON) is dropped with a warning
+    (:mod:`eyesky.io._cut`); a bad line elsewhere is an error naming the line and the key
+    (:meth:`FrameMeasurements.from_json`).  Records must come in frame order with increasing
+    times (the writer's order): a record repeating an earlier frame is dropped with a warning
+    (a run appended twice), one going back in frame or time is an error (the file was edited
+    or concatenated out of order; sorting it would hide that).
     """
     path = Path(path)
     if not path.is_file():
@@ -574,11 +630,12 @@ def _measurement_records(path: str | Path) -> Iterator[tuple[dict[str, Any], Fra
             continue
         try:
             d = json.loads(raw.decode("utf-8"))
-        except UnicodeDecodeError:
-            raise EyeskyError(path, f"line {k}: not UTF-8 text") from None
-        except (ValueError, RecursionError):  # JSONDecodeError, a 5000-digit integer
+        except (ValueError, RecursionError) as e:  # not UTF-8, JSONDecodeError, 5000 digits
             if k == len(lines) and cut_last:
+                drop_cut_line(path, k)
                 break
+            if isinstance(e, UnicodeDecodeError):
+                raise EyeskyError(path, f"line {k}: not UTF-8 text") from None
             raise EyeskyError(path, f"line {k}: not valid JSON") from None
         try:
             m = FrameMeasurements.from_json(d)
