@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from eyesky.errors import DetectionsError
+from eyesky.io._cut import drop_cut_line
 from eyesky.records import Boxes
 
 logger = logging.getLogger(__name__)
@@ -38,11 +39,30 @@ MAX_FRAME = 10_000_000
 MAX_PIXELS = 1e7
 
 
+def _parse_line(path: Path, lineno: int, s: str, min_cols: int) -> list[float]:
+    """One row's numbers, else an error naming the line."""
+    parts = [p.strip() for p in s.replace(";", ",").split(",")]
+    if len(parts) == 1:  # whitespace-separated variant
+        parts = s.split()
+    if len(parts) < min_cols:
+        raise DetectionsError(
+            path, f"line {lineno}: expected at least {min_cols} columns, got {len(parts)}"
+        )
+    try:
+        return [float(p) if p not in ("", "nan", "NaN") else np.nan for p in parts]
+    except ValueError:
+        raise DetectionsError(path, f"line {lineno}: not a number in {s[:60]!r}") from None
+
+
 def _read_table(
-    path: Path, min_cols: int, what: str, allow_empty: bool
+    path: Path, min_cols: int, what: str, allow_empty: bool, cut_last: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """Parse a comma-separated numeric file into an (N, C) float array and the (N,) line
-    number of each row, with clear errors naming the line."""
+    number of each row, with clear errors naming the line.
+
+    ``cut_last`` (a file a run appends, ``tracks.txt``): a last line without its newline that
+    does not read as a full row (short of the first row's columns, not numbers, a bad box) is
+    cut short by a killed run: dropped with a warning (:mod:`eyesky.io._cut`)."""
     path = Path(path)
     if not path.is_file():
         raise DetectionsError(path, f"{what} file not found")
@@ -54,17 +74,18 @@ def _read_table(
             s = line.strip()
             if not s or s.startswith("#"):
                 continue
-            parts = [p.strip() for p in s.replace(";", ",").split(",")]
-            if len(parts) == 1:  # whitespace-separated variant
-                parts = s.split()
-            if len(parts) < min_cols:
-                raise DetectionsError(
-                    path, f"line {lineno}: expected at least {min_cols} columns, got {len(parts)}"
-                )
+            cut = cut_last and not line.endswith("\n")
             try:
-                vals = [float(p) if p not in ("", "nan", "NaN") else np.nan for p in parts]
-            except ValueError:
-                raise DetectionsError(path, f"line {lineno}: not a number in {s[:60]!r}") from None
+                vals = _parse_line(path, lineno, s, min_cols)
+                if cut and ncols is not None and len(vals) < ncols:
+                    raise DetectionsError(path, f"line {lineno}: a short row")
+                if cut:
+                    _check_rows(path, np.array([vals[:6]]), np.array([lineno]))
+            except DetectionsError:
+                if not cut:
+                    raise
+                drop_cut_line(path, lineno)
+                break
             if ncols is None:
                 ncols = len(vals)
             # Rows shorter or longer than the first one: pad with NaN / cut to its width.
@@ -78,6 +99,12 @@ def _read_table(
     a = np.asarray(rows, dtype=float)
     lines = np.asarray(linenos, dtype=np.int64)
     _refuse_visdrone_det(path, a)
+    _check_rows(path, a, lines)
+    return a, lines
+
+
+def _check_rows(path: Path, a: np.ndarray, lines: np.ndarray) -> None:
+    """Frame numbers and boxes in range, else an error naming the first bad row's line."""
 
     def first(bad: np.ndarray) -> int:
         return int(lines[np.flatnonzero(bad)[0]])
@@ -98,7 +125,6 @@ def _read_table(
     bad = np.any(np.abs(a[:, 2:6]) > MAX_PIXELS, axis=1)
     if bad.any():
         raise DetectionsError(path, f"line {first(bad)}: box beyond {MAX_PIXELS:g} px")
-    return a, lines
 
 
 def _read_rows(path: Path, min_cols: int, what: str, allow_empty: bool) -> np.ndarray:
@@ -309,8 +335,10 @@ def write_ground_truth(path: str | Path, boxes: Boxes) -> None:
 
 
 def read_tracks(path: str | Path, allow_empty: bool = True) -> Boxes:
-    """Read MOTChallenge results with world columns (``tracks.txt``); -1/empty world -> NaN."""
-    a = _read_rows(Path(path), 6, "tracks", allow_empty=allow_empty)
+    """Read MOTChallenge results with world columns (``tracks.txt``); -1/empty world -> NaN.
+
+    A last line cut short by a killed run is dropped with a warning (:func:`_read_table`)."""
+    a = _read_table(Path(path), 6, "tracks", allow_empty=allow_empty, cut_last=True)[0]
     if len(a) == 0:
         return Boxes.empty()
     n = a.shape[1]
