@@ -211,3 +211,97 @@ def test_every_output_file_reads_back_before_the_first_frame(tmp_path):
         assert list(read_measurements(tmp_path / "run" / "measurements.jsonl")) == []
     finally:
         writer.close()
+
+
+# --- a last line cut short: SIGKILL or a full disk mid-write ----------------------------------
+
+#: Each run file appended line by line -> the frames its reader gives back, in order.
+READERS = {
+    "tracks.txt": lambda p: [int(f) for f in read_tracks(p).frame],
+    "objects.csv": lambda p: [o.frame for o in read_objects(p)],
+    "camera.tum": lambda p: [round(float(t) * 30) + 1 for t in read_tum(p).t],
+    "measurements.jsonl": lambda p: [d["frame"] for d in read_measurements(p)],
+}
+
+
+def _tiny_run(out: Path, frames: int = 3) -> Path:
+    """A run folder of ``frames`` frames, one object each, written by the run's writer."""
+    from eyesky.io.outputs import ObjectEstimate, RunWriter
+    from eyesky.records import Boxes
+
+    with RunWriter(out) as w:
+        for k in range(1, frames + 1):
+            t = (k - 1) / 30
+            box = Boxes.from_arrays(frame=[k], id=[7], ltwh=[[10.0 + k, 20, 30, 40]], score=[0.9])
+            obj = ObjectEstimate(
+                k, t, 7, "car", np.array([1.0, 2.0, 0.1]), np.array([0.5, 0.5, 0.2]), 30.25,
+                geodetic=(47.123456789, 8.123456789, 412.5),
+            )  # fmt: skip
+            pose = (t, np.array([0.0, k, 50.0]), np.array([0.0, 0.0, 0.38268343, 0.92387953]))
+            w.frame(box.with_world([[1.0, 2.0, 0.1]]), [obj], pose, {"frame": k, "time": t})
+    return out
+
+
+def _cut_warnings(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if "is cut short" in r.getMessage()]
+
+
+@pytest.mark.parametrize("name", list(READERS))
+def test_a_cut_last_line_is_dropped_with_one_warning_and_the_rest_read(name, tmp_path, caplog):
+    """Every cut of the last line: the frames before it read back whole; the cut line is
+    dropped with one warning naming the file and line, unless what is left of it still reads
+    as a full row (a complete line without its newline) — then it is kept, silently."""
+    p = _tiny_run(tmp_path / "run") / name
+    data = p.read_bytes()
+    assert READERS[name](p) == [1, 2, 3]
+    start = data.rstrip(b"\n").rfind(b"\n") + 1  # the last line
+    n_line = data.count(b"\n")
+    kept = 0
+    for end in range(start + 1, len(data)):  # every cut but the whole line with its newline
+        p.write_bytes(data[:end])
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="eyesky"):
+            frames = READERS[name](p)
+        warned = _cut_warnings(caplog)
+        if frames == [1, 2, 3]:
+            kept += 1
+            assert not warned, (data[start:end], warned)
+        else:
+            assert frames == [1, 2], data[start:end]
+            assert warned == [
+                f"{p}: line {n_line}, the last, is cut short (no newline: a run killed or a "
+                "disk full while writing it); dropped"
+            ], data[start:end]
+    assert 1 <= kept < (len(data) - start) // 2  # the whole line without its newline is kept
+
+
+def test_a_run_cut_in_every_file_loads(tmp_path, caplog):
+    """eyesky.load_run (and so view, overlay, eval, which read with the same readers) on a run
+    killed mid-line in each file: the two whole frames, one warning per file."""
+    import eyesky
+
+    out = _tiny_run(tmp_path / "run")
+    for name in READERS:
+        (out / name).write_bytes((out / name).read_bytes()[:-9])
+    with caplog.at_level(logging.WARNING, logger="eyesky"):
+        run = eyesky.load_run(out)
+        frames = READERS["measurements.jsonl"](out / "measurements.jsonl")
+    assert list(run.objects[7].frame) == [1, 2] and len(run.camera) == 2 and frames == [1, 2]
+    assert list(run.tracks.frame) == [1, 2]
+    assert sorted(m.split(":")[0] for m in _cut_warnings(caplog)) == sorted(
+        str(out / name) for name in READERS
+    )
+
+
+@pytest.mark.parametrize("name", ["tracks.txt", "objects.csv", "camera.tum"])
+@pytest.mark.parametrize("where", ["middle", "last, with its newline"])
+def test_a_bad_line_that_is_not_a_cut_last_line_stays_an_error(name, where, tmp_path):
+    from eyesky.errors import EyeskyError
+
+    p = _tiny_run(tmp_path / "run") / name
+    lines = p.read_bytes().splitlines(keepends=True)
+    k = len(lines) - 1 if where == "middle" else len(lines)  # 1-based
+    lines[k - 1] = lines[k - 1][:9] + b"\n"
+    p.write_bytes(b"".join(lines))
+    with pytest.raises(EyeskyError, match=f"{p.name}: .*(line|row) {k}\\b"):
+        READERS[name](p)
