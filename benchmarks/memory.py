@@ -17,14 +17,16 @@ comes back to them each lap, so regions are born, marginalised and re-opened all
 The image frontend itself (feature tracking, depth) is not run: its cost is
 ``benchmarks.frontend``'s.
 
-Printed: the process's resident memory every simulated minute, its growth per minute after the
-first window, the update time per frame (median / p99, all frames) and per keyframe update, with
-the number of objects in view.
+Printed: the process's resident memory and its C heap in use (``heap_mb``: what is allocated,
+without the freed memory the allocator keeps) every simulated minute, their growth per minute
+after the first window, the update time per frame (median / p99, all frames) and per keyframe
+update, with the number of objects in view.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import dataclasses
 import math
 import os
@@ -54,6 +56,29 @@ def rss_mb() -> float:
     with open("/proc/self/statm") as f:
         pages = int(f.read().split()[1])
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+class _MallInfo2(ctypes.Structure):
+    _fields_ = [
+        (name, ctypes.c_size_t)
+        for name in (
+            "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()
+        )
+    ]
+
+
+def heap_mb() -> float:
+    """Bytes the C heap holds allocated now [MB] (glibc's ``mallinfo2``: the arenas' blocks
+    in use plus mmapped ones; NaN without glibc 2.33+).  Python's objects, numpy's arrays and
+    gtsam's graph all live there: RSS also counts freed memory the allocator has not handed
+    back, which comes and goes with fragmentation."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallinfo2.restype = _MallInfo2
+    except (OSError, AttributeError):
+        return math.nan
+    info = libc.mallinfo2()
+    return (info.uordblks + info.hblkhd) / 2**20
 
 
 VO_SIGMA_ROT = math.radians(0.1)  # [rad]
@@ -172,33 +197,39 @@ def main(argv: list[str] | None = None) -> None:
         f"{'VO relative poses' if vo else 'NO VO (telemetry deltas only)'}, {regions} with "
         f"plane observations every {GROUND_EVERY} frames; the image frontend is not run\n"
     )
-    print("| flight time [min] | RSS [MB] | frames | objects in view | wall [s] |")
-    print("|---|---|---|---|---|")
+    print(
+        "| flight time [min] | RSS [MB] | heap in use [MB] | frames | objects in view | wall [s] |"
+    )
+    print("|---|---|---|---|---|---|")
     tic = time.perf_counter()
-    marks: list[tuple[float, float]] = []
-    in_view: list[int] = []
-    frame_s: list[float] = []
+    marks: list[tuple[float, float, float]] = []
+    # preallocated: lists of 54,000 Python floats would grow the heap this measures
+    in_view = np.zeros(n, np.int32)
+    frame_s = np.zeros(n)
     regions_seen: set[int] = set()
     for m in flight(rng, n, args.objects, fps, vo=vo, cell_m=args.cell):
         regions_seen.update(o.region for o in m.tracks)
         t0 = time.perf_counter()
         est.add_frame(m)
-        frame_s.append(time.perf_counter() - t0)
-        in_view.append(len(m.tracks))
+        frame_s[m.frame - 1] = time.perf_counter() - t0
+        in_view[m.frame - 1] = len(m.tracks)
         if m.frame % int(60 * fps) == 0:
             minute = m.frame / (60 * fps)
-            marks.append((minute, rss_mb()))
+            marks.append((minute, rss_mb(), heap_mb()))
+            last_minute = in_view[m.frame - int(60 * fps) : m.frame]
             print(
-                f"| {minute:.0f} | {marks[-1][1]:.0f} | {m.frame} | "
-                f"{np.mean(in_view[-int(60 * fps) :]):.1f} | {time.perf_counter() - tic:.0f} |",
+                f"| {minute:.0f} | {marks[-1][1]:.0f} | {marks[-1][2]:.1f} | {m.frame} | "
+                f"{np.mean(last_minute):.1f} | {time.perf_counter() - tic:.0f} |",
                 flush=True,
             )
     est.finish()
     if len(marks) >= 2:
-        (m0, r0), (m1, r1) = marks[0], marks[-1]
+        (m0, r0, h0), (m1, r1, h1) = marks[0], marks[-1]
+        span = max(m1 - m0, 1e-9)
         print(
             f"\nRSS growth from minute {m0:.0f} to {m1:.0f}: {r1 - r0:+.1f} MB "
-            f"({(r1 - r0) / max(m1 - m0, 1e-9):+.2f} MB per minute of flight)"
+            f"({(r1 - r0) / span:+.2f} MB per minute of flight); heap in use "
+            f"{h1 - h0:+.1f} MB ({(h1 - h0) / span:+.2f} MB per minute)"
         )
     f = np.array(frame_s) * 1e3
     u = np.array(est.stats.update_s) * 1e3
