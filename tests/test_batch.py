@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import sys
 
 import pytest
@@ -25,12 +26,26 @@ def flights(tmp_path_factory):
     return root, out
 
 
+@pytest.fixture(scope="module")
+def ray_instance():
+    """One local Ray instance for the module's batches (``run_batch`` uses a running one and
+    leaves it running): starting Ray and its workers, which import eyesky, took ~100 s of
+    each batch call on the 2-core CI machine."""
+    import ray
+
+    ray.init(
+        num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING
+    )
+    yield ray
+    ray.shutdown()
+
+
 def _table(path):
     with open(path, encoding="utf-8") as f:
         return {r["flight"].rsplit("/", 1)[-1]: r for r in csv.DictReader(f)}
 
 
-def test_batch_runs_resumes_and_survives_a_failing_flight(flights, tmp_path, capsys):
+def test_batch_runs_resumes_and_survives_a_failing_flight(flights, ray_instance, tmp_path, capsys):
     root, fl = flights
     out = tmp_path / "B"
     cfg = ["--config", str(root / "flat.yaml"), "--workers", "2"]
