@@ -5,30 +5,10 @@ reported where summary.json names it over its window."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
-from pathlib import Path
-
-import pytest
 
 from eyesky.sim.faults import FAULT_KINDS
-
-ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def bench():
-    spec = importlib.util.spec_from_file_location(
-        "benchmarks_faults", ROOT / "benchmarks/faults.py"
-    )
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["benchmarks_faults"] = mod  # dataclasses look their module up
-    spec.loader.exec_module(mod)
-    yield mod
-    del sys.modules["benchmarks_faults"]
 
 
 def test_every_simulated_fault_is_in_the_benchmark(bench):

@@ -3,7 +3,6 @@ the file (or read right), and the benchmark's own rule for handled and mishandle
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import logging
 import signal
@@ -24,8 +23,6 @@ from eyesky.io.importers.dji_srt import read_srt
 from eyesky.io.importers.intrinsics import read_intrinsics
 from eyesky.io.importers.ulog import read_ulog
 from eyesky.io.outputs import read_objects_3d, read_tum
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _one_line(e: pytest.ExceptionInfo[EyeskyError], path: Path) -> str:
@@ -197,17 +194,6 @@ def test_tum_zero_quaternion(tmp_path):
 
 
 # --- the benchmark's classification ---------------------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def fuzz():
-    spec = importlib.util.spec_from_file_location("benchmarks_fuzz", ROOT / "benchmarks/fuzz.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["benchmarks_fuzz"] = mod  # dataclasses look their module up
-    spec.loader.exec_module(mod)
-    yield mod
-    del sys.modules["benchmarks_fuzz"]
 
 
 def test_classify(fuzz, tmp_path):
