@@ -521,7 +521,9 @@ class TrackObservation:
     ``category``: a :class:`Category` (an id or a VisDrone name is converted to one).
     ``uv``: (2,) the box's bottom-centre pixel, undistorted (the footpoint, paper Sec. 3.4).
     ``ltwh``: (4,) the box [px].  ``region``: the ground region under it (0 = take-off ground).
-    ``interpolated``: the tracker filled this box into a gap (no detection behind it).
+    ``interpolated``: the box measures nothing in this frame's image: the tracker filled it
+    into a gap (no detection behind it), or the image repeats the one before (a stalled
+    camera); the estimator steps the object's motion through it without a footpoint.
     """
 
     id: int

@@ -107,6 +107,12 @@ class FrameChecks:
         flags = self._flags["frozen"]
         return bool(flags and flags[-1])
 
+    @property
+    def stall_ended(self) -> bool:
+        """Whether the latest :meth:`image` is the first new one after a stall's copies."""
+        flags = self._flags["frozen"]
+        return len(flags) >= 2 and flags[-2] and not flags[-1]
+
     def vo(self, status: str) -> None:
         """The VO's status for the frame (``eyesky.frontend.vo.VoStatus``)."""
         if status == "lost":

@@ -101,7 +101,6 @@ class Frontend:
         self.lost = 0
         self._offset: Array | None = None
         self._turning = False  # in a stretch without baseline (FrameChecks.motion)
-        self._stalled = False  # the last frame was a frozen copy (FrameChecks.frozen)
         self._gps_v: tuple[float, Array] | None = None  # the last GPS velocity fix (t, v)
         # a new map's scale check: [GPS distance, VO distance, frames] (None: none running)
         self._scale: list[float] | None = None
@@ -133,13 +132,12 @@ class Frontend:
         # A stalled camera repeats its last image while the drone flies on: the VO passes
         # over the copies, and the first new image's step spans the whole stall, which is
         # not a step between frames (telemetry bridges them).
-        frozen, after_stall = self.checks.frozen, self._stalled
-        self._stalled = frozen
+        frozen = self.checks.frozen
         if self.vo is None:
             return FrameContext(frame, state, frozen=frozen)
         if frozen:
             self.vo.skip()
-            self.checks.vo("skipped")  # the VO's state stands as it was
+            self.checks.vo(self.vo.state)  # as it stood: the copy changes nothing
             return FrameContext(frame, state, frozen=True)
         baro = float(tel.baro_alt[i]) if np.isfinite(tel.baro_alt[i]) else None
         vf = self.vo.track(
@@ -151,7 +149,7 @@ class Frontend:
         relative = vf.relative
         if self._no_baseline(i, state, vf.world_T_cam) and relative is not None:
             relative = None  # the estimator bridges the frame with telemetry
-        if after_stall:
+        if self.checks.stall_ended:
             relative = None
         self._check_scale(i, vf.status, vf.relative)
         pose = vf.world_T_cam

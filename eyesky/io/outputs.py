@@ -64,6 +64,15 @@ def write_tum(path: str | Path, traj: Trajectory) -> None:
             f.write(format_tum_row(float(traj.t[i]), traj.world_p_cam[i], traj.world_q_cam[i]))
 
 
+def _read_bytes(path: Path) -> bytes:
+    """A run file's bytes (read whole: its last line may be cut, :mod:`eyesky.io._cut`), or
+    one line naming it."""
+    try:
+        return path.read_bytes()
+    except OSError as e:
+        raise EyeskyError(path, f"cannot read the file ({e.strerror})") from None
+
+
 def _tum_row_whole(line: bytes) -> bool:
     """Whether a TUM file's last line, without its newline, is whole: blank, a comment, or 8
     finite numbers with a unit quaternion (within 1e-3: a ``qw`` cut to its first digits,
@@ -88,10 +97,7 @@ def read_tum(path: str | Path) -> Trajectory:
     path = Path(path)
     if not path.is_file():
         raise EyeskyError(path, "trajectory file not found")
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise EyeskyError(path, f"cannot read the file ({e.strerror})") from None
+    data = _read_bytes(path)
     head, last, k = split_last_line(data)
     if last and not _tum_row_whole(last):
         drop_cut_line(path, k)
@@ -234,10 +240,7 @@ def read_objects(path: str | Path) -> list[ObjectEstimate]:
     path = Path(path)
     if not path.is_file():
         raise EyeskyError(path, "objects.csv not found")
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise EyeskyError(path, f"cannot read the file ({e.strerror})") from None
+    data = _read_bytes(path)
     head, last, k_last = split_last_line(data)
     if not head:  # the header alone (or nothing): read as it is
         head, last = data, b""
@@ -617,10 +620,7 @@ def _measurement_records(path: str | Path) -> Iterator[tuple[dict[str, Any], Fra
     path = Path(path)
     if not path.is_file():
         raise EyeskyError(path, "measurements file not found")
-    try:
-        lines = path.read_bytes().split(b"\n")
-    except OSError as e:
-        raise EyeskyError(path, f"cannot read the file ({e.strerror})") from None
+    lines = _read_bytes(path).split(b"\n")
     cut_last = bool(lines) and lines[-1] != b""  # no newline after the last line
     last: tuple[int, float] | None = None  # frame, time of the last record yielded
     seen: set[int] = set()
